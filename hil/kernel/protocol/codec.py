@@ -1,0 +1,183 @@
+"""Encode and decode the harness's CAN frames, as the DBC defines them.
+
+The DBC (``pcds.dbc`` beside this module) is the single definition of every
+frame; this module is a thin, generic layer over :mod:`cantools` that adds the
+E2E CRC and counter (:mod:`hil.kernel.protocol.e2e`).  Encoding is strict: a
+value outside a signal's range is a :class:`~hil.kernel.errors.ProtocolError`
+naming the message, the signal and the value.  Decoding never raises: every
+frame comes back as a :class:`Decoded` with a ``status``, so the receive path
+can count malformed frames by kind and carry on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Mapping
+
+import can
+import cantools
+
+from hil.kernel.errors import ProtocolError
+from hil.kernel.protocol.e2e import COUNTER_MODULO, frame_crc
+
+DEFAULT_DBC = Path(str(resources.files("hil.kernel.protocol") / "pcds.dbc"))
+
+#: Decode statuses, each also a :class:`~hil.kernel.protocol.e2e.FrameStats` counter.
+STATUSES = ("ok", "bad_crc", "bad_length", "unknown_id", "extended_id", "remote", "error_frame", "fd_frame")
+
+
+@dataclass(frozen=True, slots=True)
+class Decoded:
+    """One received frame, decoded as far as it could be."""
+
+    name: str | None
+    signals: dict | None
+    status: str
+    counter: int | None = None
+
+
+class Protocol:
+    """The harness protocol, loaded once from a DBC file.
+
+    >>> proto = Protocol()
+    >>> data = proto.encode("ForceSetpoint", {"ForceRef": 12.5, "Step": 7}, counter=7)
+    >>> proto.decode_raw(0x112, data).signals["ForceRef"]
+    12.5
+    """
+
+    def __init__(self, dbc_path: str | Path | None = None) -> None:
+        path = Path(dbc_path) if dbc_path is not None else DEFAULT_DBC
+        try:
+            self.db = cantools.database.load_file(str(path), strict=True)
+        except FileNotFoundError as err:
+            raise ProtocolError(f"DBC file {path} not found") from err
+        except Exception as err:  # cantools raises several parse error types
+            raise ProtocolError(f"DBC file {path} cannot be parsed: {err}") from err
+        self.path = path
+        self._by_name = {m.name: m for m in self.db.messages}
+        self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._data_id = {}
+        # (signal, minimum, maximum) per message: the strict range check done once
+        # here with plain comparisons, which costs less than cantools' strict mode.
+        self._limits = {
+            m.name: tuple((s.name, s.minimum, s.maximum) for s in m.signals) for m in self.db.messages
+        }
+        for m in self.db.messages:
+            attr = m.dbc.attributes.get("E2EDataId") if m.dbc else None
+            self._data_id[m.name] = int(attr.value) if attr is not None else m.frame_id
+
+    # -- lookup ---------------------------------------------------------
+    def message(self, name: str) -> cantools.database.can.Message:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise ProtocolError(f"no message {name!r} in {self.path.name}; known: {', '.join(self._by_name)}") from None
+
+    def frame_id(self, name: str) -> int:
+        return self.message(name).frame_id
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self._by_name)
+
+    # -- encode ---------------------------------------------------------
+    def encode(self, name: str, signals: Mapping[str, float], counter: int) -> bytes:
+        """Payload of message ``name`` with ``signals``, rolling ``counter`` and CRC filled in."""
+        msg = self.message(name)
+        values = dict(signals)
+        values["Counter"] = counter % COUNTER_MODULO
+        values["CRC"] = 0
+        for key, low, high in self._limits[name]:
+            value = values.get(key)
+            if value is None:
+                raise ProtocolError(f"cannot encode {name}: signal {key!r} missing")
+            if not (low <= value <= high):  # also false for NaN
+                raise ProtocolError(f"cannot encode {name}: {key} = {value!r} outside [{low}, {high}]")
+        try:
+            data = bytearray(msg.encode(values, strict=False, padding=False))
+        except Exception as err:  # cantools: EncodeError, KeyError for missing signals
+            raise ProtocolError(f"cannot encode {name} with {values}: {err}") from err
+        data[0] = frame_crc(self._data_id[name], data)
+        return bytes(data)
+
+    def can_message(self, name: str, signals: Mapping[str, float], counter: int, **kwargs) -> can.Message:
+        """A python-can message ready to send (classic CAN, standard id)."""
+        data = self.encode(name, signals, counter)
+        return can.Message(
+            arbitration_id=self.frame_id(name), data=data, is_extended_id=False, is_fd=False, **kwargs
+        )
+
+    # -- decode ---------------------------------------------------------
+    def decode_raw(
+        self,
+        arbitration_id: int,
+        data: bytes | bytearray,
+        *,
+        is_extended_id: bool = False,
+        is_remote_frame: bool = False,
+        is_error_frame: bool = False,
+        is_fd: bool = False,
+    ) -> Decoded:
+        """Decode one frame; never raises."""
+        if is_error_frame:
+            return Decoded(None, None, "error_frame")
+        if is_remote_frame:
+            return Decoded(self._name_of(arbitration_id, is_extended_id), None, "remote")
+        if is_fd:
+            return Decoded(self._name_of(arbitration_id, is_extended_id), None, "fd_frame")
+        if is_extended_id:
+            return Decoded(None, None, "extended_id")
+        msg = self._by_id.get(arbitration_id)
+        if msg is None:
+            return Decoded(None, None, "unknown_id")
+        if len(data) != msg.length:
+            return Decoded(msg.name, None, "bad_length")
+        if data[0] != frame_crc(self._data_id[msg.name], data):
+            return Decoded(msg.name, None, "bad_crc")
+        try:
+            signals = msg.decode(bytes(data), decode_choices=False, scaling=True)
+        except Exception:  # pragma: no cover - length and CRC already checked
+            return Decoded(msg.name, None, "bad_length")
+        return Decoded(msg.name, signals, "ok", int(signals["Counter"]))
+
+    def decode(self, frame: can.Message) -> Decoded:
+        """Decode a python-can message; never raises."""
+        return self.decode_raw(
+            frame.arbitration_id,
+            frame.data,
+            is_extended_id=frame.is_extended_id,
+            is_remote_frame=frame.is_remote_frame,
+            is_error_frame=frame.is_error_frame,
+            is_fd=frame.is_fd,
+        )
+
+    def _name_of(self, arbitration_id: int, is_extended_id: bool) -> str | None:
+        if is_extended_id:
+            return None
+        msg = self._by_id.get(arbitration_id)
+        return msg.name if msg is not None else None
+
+    # -- documentation --------------------------------------------------
+    def bus_load(self, bitrate: int = 1_000_000) -> dict[str, float]:
+        """Worst-case bus load of the cyclic frames at their DBC cycle times.
+
+        A classic standard-id frame with 8 data bytes has 111 bits before bit
+        stuffing (SOF, id, control, data, CRC, delimiters, ACK, EOF, 3 bits
+        interframe space); worst-case stuffing adds up to 24 bits.
+        """
+        bits_per_s = 0.0
+        for m in self.db.messages:
+            cycle_ms = m.cycle_time or 0
+            if cycle_ms:
+                frame_bits = 47 + 8 * m.length + (34 + 8 * m.length - 1) // 4
+                bits_per_s += frame_bits * 1000.0 / cycle_ms
+        return {"bits_per_s": bits_per_s, "load_fraction": bits_per_s / bitrate}
+
+
+@lru_cache(maxsize=4)
+def default_protocol(dbc_path: str | None = None) -> Protocol:
+    """The protocol loaded once per process (per DBC path)."""
+    return Protocol(dbc_path)
