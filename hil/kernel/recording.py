@@ -513,81 +513,86 @@ class RunRecorder:
         batches = self._batches
         kind_topic = {_K_TRUTH: TOPIC_TRUTH, _K_SENSORS: TOPIC_SENSORS, _K_SETPOINT: TOPIC_SETPOINT,
                       _K_COMMAND: TOPIC_COMMAND}
-        chunk_ns, batch_ns = self._chunk_ns, self._batch_ns
-        # Data time since the last flush, on each of the three clocks we are given.
+        chunk_ns, batch_ns, chunk_s = self._chunk_ns, self._batch_ns, self.chunk_seconds
         last_flush_wall = time.monotonic()
-        flush_mark: dict[int, int] = {}  # clock id -> time at last flush
+        # Data time at the last flush, per clock (0: step t_s, 1: frame/event t_ns, 2: tick ns):
+        # the clocks may have different epochs, so each is compared only with itself.
+        flush_mark: dict[int, int] = {}
+        dirty = False
         summary = None
         processed = 0
         try:
             while True:
-                timeout = max(0.0, self.chunk_seconds - (time.monotonic() - last_flush_wall))
+                timeout = max(0.0, chunk_s - (time.monotonic() - last_flush_wall))
                 try:
                     item = q.get(timeout=timeout)
                 except queue.Empty:
                     item = None
-                stop = False
                 if item is not None:
-                    backlog = q.qsize()
-                    if backlog > self._max_backlog:
-                        self._max_backlog = backlog
                     k = item[0]
                     if k == _K_STOP:
                         summary = item[1]
-                        stop = True
-                    elif k == _K_EVENT:
-                        _, t_ns, kind, detail = item
-                        self._add(TOPIC_EVENTS, t_ns, t_ns,
-                                  _dumps({"t_ns": int(t_ns), "kind": str(kind), "detail": detail}))
-                        clock, now_ns = 1, int(t_ns)
-                    else:
-                        if k == _K_FRAME:
-                            topic, now_ns, clock, row = TOPIC_FRAMES, int(item[1]), 1, item[1:]
-                        elif k == _K_TICK:
-                            topic, now_ns, clock, row = TOPIC_TICK, int(item[2]), 2, item[1:]
+                        break
+                    processed += 1
+                    if processed & 63 == 0:
+                        backlog = q.qsize()
+                        if backlog > self._max_backlog:
+                            self._max_backlog = backlog
+                        time.sleep(0)  # hand the GIL back to the real-time loop often
+                    try:
+                        if k == _K_EVENT:
+                            _, t_ns, kind, detail = item
+                            now_ns, clock = int(t_ns), 1
+                            self._add(TOPIC_EVENTS, now_ns, now_ns,
+                                      _dumps({"t_ns": now_ns, "kind": str(kind), "detail": detail}))
                         else:
-                            topic, now_ns, clock, row = kind_topic[k], int(item[2] * 1e9), 0, item[1:]
-                        b = batches[topic]
-                        if not b.rows:
-                            b.t0_ns = now_ns
-                        elif now_ns - b.t0_ns >= batch_ns:
-                            self._emit(topic)
-                            b.t0_ns = now_ns
-                        b.rows.append(row)
-                        b.t1_ns = now_ns
-                    if not stop:
-                        mark = flush_mark.setdefault(clock, now_ns)
-                        if now_ns - mark >= chunk_ns:
-                            self._flush()
-                            last_flush_wall = time.monotonic()
-                            flush_mark = {clock: now_ns}
-                            continue
-                        processed += 1
-                        if processed & 63 == 0:
-                            time.sleep(0)  # hand the GIL back to the real-time loop often
-                if stop:
-                    break
-                if time.monotonic() - last_flush_wall >= self.chunk_seconds:
-                    if any(b.rows for b in batches.values()) or item is not None:
+                            if k == _K_FRAME:
+                                topic, now_ns, clock = TOPIC_FRAMES, int(item[1]), 1
+                            elif k == _K_TICK:
+                                topic, now_ns, clock = TOPIC_TICK, int(item[2]), 2
+                            else:
+                                topic, now_ns, clock = kind_topic[k], int(item[2] * 1e9), 0
+                            b = batches[topic]
+                            if not b.rows:
+                                b.t0_ns = now_ns
+                            elif now_ns - b.t0_ns >= batch_ns:
+                                self._emit(topic)
+                                b.t0_ns = now_ns
+                            b.rows.append(item[1:])
+                            b.t1_ns = now_ns
+                    except (TypeError, ValueError, OverflowError, KeyError):
+                        self.dropped += 1  # malformed call: skip it, keep recording
+                        continue
+                    dirty = True
+                    mark = flush_mark.setdefault(clock, now_ns)
+                    if now_ns - mark >= chunk_ns:
                         self._flush()
+                        dirty = False
+                        last_flush_wall = time.monotonic()
+                        flush_mark = {clock: now_ns}
+                        continue
+                if time.monotonic() - last_flush_wall >= chunk_s:
+                    if dirty:
+                        self._flush()
+                        dirty = False
+                        flush_mark = {}
                     last_flush_wall = time.monotonic()
-                    flush_mark = {}
-            # drain anything enqueued after the stop marker (calls racing close())
+            # calls racing close() that arrived after the stop marker are not written
             while True:
                 try:
-                    late = q.get_nowait()
+                    q.get_nowait()
                 except queue.Empty:
                     break
-                self.dropped += 1 if late[0] != _K_STOP else 0
+                self.dropped += 1
             for topic in batches:
                 self._emit(topic)
-            self._add(TOPIC_SUMMARY, self._last_time_ns(), self._last_time_ns(),
-                      _dumps({"summary": summary, "recorder": self.stats}))
+            last = self._last_time_ns()
+            self._add(TOPIC_SUMMARY, last, last, _dumps({"summary": summary, "recorder": self.stats}))
             self._writer.finish()
         except BaseException as err:  # noqa: BLE001 - reported by close()
             self._error = err
-            print(f"RunRecorder: writer thread for {self.path} failed: {err!r}", file=sys.stderr)
             self._closed = True
+            print(f"RunRecorder: writer thread for {self.path} failed: {err!r}", file=sys.stderr)
         finally:
             try:
                 self._file.close()

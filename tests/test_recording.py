@@ -1,0 +1,223 @@
+"""RunRecorder / read_recording: exact round trip, metadata, crash safety, bad files."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.kernel.errors import HilError, RecordingError
+from hil.kernel.recording import TOPICS, RunRecorder, read_recording
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))
+from rec_fake_run import TRUTH_NAMES, expected_truth  # noqa: E402
+
+N = 1234  # not a multiple of the batch size on purpose
+
+
+def _write_all(path: Path, n: int = N, summary: dict | None = None) -> dict:
+    meta = {"condition": "table1-1", "controller": "pid", "period_s": 1e-3,
+            "params": {"beta_Pa": 1.2e9, "A1_m2": 1.13e-3}, "tags": ["a", "b"], "seed": 7}
+    with RunRecorder(path, meta, TRUTH_NAMES) as rec:
+        for k in range(n):
+            t_s = k * 1e-3
+            t_ns = k * 1_000_000
+            rec.tick(k, t_ns, t_ns + 17 * k, 17 * k, k % 100 == 99)
+            rec.frame(t_ns + 10, "tx", 0x110, False, 8, bytes([k % 256] * 8), "Sensors",
+                      {"p1_mV": 1000.0 + k, "counter": k % 16})
+            rec.frame(t_ns + 20, "rx", 0x18FF0001, True, 4, b"\x01\x02\x03\x04", None, None,
+                      "bad_crc" if k % 50 == 0 else "ok")
+            rec.truth(k, t_s, np.array(expected_truth(k)))
+            rec.sensors(k, t_s, 1000.0 + k, 2000.0 - k, 500.0, 2500.5, 0.25 * k)
+            rec.setpoint(k, t_s, 1000.0 * np.sin(k * 1e-3), 0.008)
+            rec.command(k, t_s, 0.001 * k, -0.5, 0.5, None if k == 0 else k - 1,
+                        None if k == 0 else 200.0 + k)
+            if k % 300 == 0:
+                rec.event(t_ns, "dut_state", {"state": "running", "k": k})
+        rec.close(summary)
+        rec.close(summary)  # second close: no-op
+    return meta
+
+
+def test_round_trip_exact_values_and_counts(tmp_path):
+    path = tmp_path / "recording.mcap"
+    meta = _write_all(path, summary={"max_force_error_N": 12.5, "ok": True})
+    rec = read_recording(path)
+    assert not rec.truncated and rec.truncation is None
+    k = np.arange(N)
+
+    assert rec.truth.n_rows == N
+    np.testing.assert_array_equal(rec.truth["step"], k)
+    np.testing.assert_array_equal(rec.truth["t_s"], k * 1e-3)
+    expected = np.array([expected_truth(i) for i in range(N)])
+    for j, name in enumerate(TRUTH_NAMES):
+        np.testing.assert_array_equal(rec.truth[name], expected[:, j])
+
+    np.testing.assert_array_equal(rec.sensors["p1_mV"], 1000.0 + k)
+    np.testing.assert_array_equal(rec.sensors["p2_mV"], 2000.0 - k)
+    np.testing.assert_array_equal(rec.sensors["xL_mV"], np.full(N, 2500.5))
+    np.testing.assert_array_equal(rec.sensors["motor_speed_rpm"], 0.25 * k)
+    np.testing.assert_array_equal(rec.setpoint["force_ref_N"], 1000.0 * np.sin(k * 1e-3))
+    np.testing.assert_array_equal(rec.setpoint["x_L_ref_m"], np.full(N, 0.008))
+
+    np.testing.assert_array_equal(rec.command["drive_V"], 0.001 * k)
+    assert rec.command["answered_step"][0] == -1
+    np.testing.assert_array_equal(rec.command["answered_step"][1:], k[1:] - 1)
+    assert np.isnan(rec.command["latency_us"][0])
+    np.testing.assert_array_equal(rec.command["latency_us"][1:], 200.0 + k[1:])
+
+    np.testing.assert_array_equal(rec.ticks["step"], k)
+    np.testing.assert_array_equal(rec.ticks["lateness_ns"], 17 * k)
+    np.testing.assert_array_equal(rec.ticks["actual_ns"], k * 1_000_000 + 17 * k)
+    assert int(rec.ticks["overrun"].sum()) == N // 100
+
+    fr = rec.frames
+    assert fr.n_rows == 2 * N
+    tx = fr["direction"] == "tx"
+    assert int(tx.sum()) == N
+    np.testing.assert_array_equal(fr["t_ns"][tx], k * 1_000_000 + 10)
+    assert set(fr["arbitration_id"][~tx]) == {0x18FF0001}
+    assert fr["is_extended"][~tx].all() and not fr["is_extended"][tx].any()
+    assert list(fr["data"][tx][:3]) == [bytes([0] * 8), bytes([1] * 8), bytes([2] * 8)]
+    assert fr["data"][~tx][5] == b"\x01\x02\x03\x04" and fr["dlc"][~tx][5] == 4
+    assert fr["signals"][tx][7] == {"p1_mV": 1007.0, "counter": 7}
+    assert fr["signals"][~tx][0] is None and fr["name"][~tx][0] is None
+    assert int((fr["status"] == "bad_crc").sum()) == len(range(0, N, 50))
+
+    assert [e["detail"]["k"] for e in rec.events] == list(range(0, N, 300))
+    assert rec.events[0]["kind"] == "dut_state"
+    assert rec.summary == {"max_force_error_N": 12.5, "ok": True}
+    assert rec.recorder_stats["dropped_calls"] == 0
+    assert set(rec.message_counts) == set(TOPICS)
+
+    for key, value in meta.items():
+        assert rec.metadata[key] == value
+    assert rec.metadata["truth_names"] == list(TRUTH_NAMES)
+
+
+def test_metadata_record_and_schemas_for_other_tools(tmp_path):
+    """Plain mcap (no code of ours) sees the metadata record, jsonschema schemas and json channels."""
+    import json
+
+    from mcap.reader import make_reader
+
+    path = tmp_path / "recording.mcap"
+    _write_all(path, n=60)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert set(topics) == set(TOPICS)
+        for ch in topics.values():
+            assert ch.message_encoding == "json"
+            schema = summary.schemas[ch.schema_id]
+            assert schema.encoding == "jsonschema"
+            assert json.loads(schema.data)["title"] == schema.name
+        truth_schema = json.loads(summary.schemas[topics["/plant/truth"].schema_id].data)
+        assert set(TRUTH_NAMES) <= set(truth_schema["properties"])
+        (md,) = list(reader.iter_metadata())
+    assert md.name == "hil.run"
+    assert md.metadata["condition"] == "table1-1"
+    assert json.loads(md.metadata["params"]) == {"beta_Pa": 1.2e9, "A1_m2": 1.13e-3}
+    assert summary.statistics.channel_message_counts[topics["/plant/truth"].id] >= 1
+
+
+def test_non_finite_values_and_bad_calls_do_not_break_recording(tmp_path):
+    path = tmp_path / "recording.mcap"
+    with RunRecorder(path, {}, ("a_N", "b_m")) as rec:
+        rec.truth(0, 0.0, [float("nan"), float("inf")])
+        rec.truth(1, 1e-3, None)  # not a sequence: dropped, never raised
+        rec.truth(2, 2e-3, [1.0, 2.0])
+        rec.sensors(3, "not a time", 1, 2, 3, 4, 5)  # dropped by the writer
+        rec.event(0, "fault", {"value": float("nan"), "arr": np.arange(3)})
+    rec2 = read_recording(path)
+    assert rec2.truth.n_rows == 2
+    assert np.isnan(rec2.truth["a_N"][0]) and np.isnan(rec2.truth["b_m"][0])
+    assert rec2.truth["b_m"][1] == 2.0
+    assert rec2.sensors.n_rows == 0
+    assert rec2.events[0]["detail"] == {"value": None, "arr": [0, 1, 2]}
+    assert rec2.recorder_stats["dropped_calls"] == 2
+
+
+def test_sigkill_leaves_readable_file_losing_less_than_a_second(tmp_path):
+    path = tmp_path / "recording.mcap"
+    proc = subprocess.Popen([sys.executable, str(HERE / "rec_fake_run.py"), str(path)],
+                            stdout=subprocess.PIPE, text=True)
+    last_printed = -1
+    try:
+        deadline = time.monotonic() + 60
+        while last_printed < 1500:  # at least 1.5 s of data recorded
+            line = proc.stdout.readline()
+            assert line, "fake run ended early"
+            last_printed = int(line)
+            assert time.monotonic() < deadline, "fake run too slow to reach step 1500"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        for line in proc.stdout:  # lines written before the kill
+            last_printed = int(line)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    last_step_run = last_printed + 9  # printed every 10 steps
+
+    rec = read_recording(path)
+    assert rec.truncated
+    assert "footer" in rec.truncation
+    steps = rec.truth["step"]
+    assert len(steps) > 0
+    np.testing.assert_array_equal(steps, np.arange(len(steps)))  # contiguous from 0
+    expected = np.array([expected_truth(i) for i in steps])
+    np.testing.assert_array_equal(rec.truth["force_N"], expected[:, 0])
+    lost_s = (last_step_run - steps[-1]) * 1e-3
+    assert lost_s < 1.0, f"lost {lost_s:.3f} s of data"
+    # every topic got as far, within one batch
+    assert abs(int(rec.ticks["step"][-1]) - int(steps[-1])) <= 50
+    assert rec.metadata["condition"] == "fake"
+    assert rec.summary is None
+
+
+def test_truncation_at_any_byte_is_clean(tmp_path):
+    path = tmp_path / "recording.mcap"
+    _write_all(path, n=600)
+    data = path.read_bytes()
+    full = read_recording(path).truth.n_rows
+    seen = []
+    for cut in (9, 40, len(data) // 3, len(data) // 2, len(data) - 100, len(data) - 3):
+        p = tmp_path / f"cut{cut}.mcap"
+        p.write_bytes(data[:cut])
+        rec = read_recording(p)
+        assert rec.truncated, cut
+        assert rec.truth.n_rows <= full
+        np.testing.assert_array_equal(rec.truth["step"], np.arange(rec.truth.n_rows))
+        seen.append(rec.truth.n_rows)
+    assert seen == sorted(seen)
+
+
+@pytest.mark.parametrize("content", [b"", b"hello, this is not mcap at all", b"\x89PNG\r\n\x1a\n" + bytes(100)])
+def test_not_mcap_raises_recording_error(tmp_path, content):
+    p = tmp_path / "recording.mcap"
+    p.write_bytes(content)
+    with pytest.raises(RecordingError, match="not an MCAP file") as info:
+        read_recording(p)
+    assert isinstance(info.value, HilError) and isinstance(info.value, OSError)
+
+
+def test_missing_file_raises_recording_error(tmp_path):
+    with pytest.raises(RecordingError, match="cannot open"):
+        read_recording(tmp_path / "nope.mcap")
+
+
+def test_bad_arguments_are_rejected_up_front(tmp_path):
+    with pytest.raises(RecordingError, match="chunk_seconds"):
+        RunRecorder(tmp_path / "a.mcap", {}, ("x_m",), chunk_seconds=5.0)
+    with pytest.raises(RecordingError, match="unique"):
+        RunRecorder(tmp_path / "b.mcap", {}, ("x_m", "x_m"))
