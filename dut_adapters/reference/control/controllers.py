@@ -1,0 +1,140 @@
+"""The reference PCDS force controllers: the PID baseline and the paper's compensated variants.
+
+Structure (paper Figs. 2, 6, 8, 10, 12, 13-15):
+
+* force measured as ``F = A1 p1 - A2 p2`` (eq. 24) from the shell's filtered pressures;
+* pump loop: PID on ``F_ref - F`` -> drive voltage;
+* valve loops: PID on each chamber's pressure error -> valve voltage.  The
+  high-pressure chamber tracks the pressure that yields ``F_ref`` with the
+  other chamber at the low set point ``p_low`` (the tank pressure, 5 bar):
+  ``p1_ref = (F_ref + A2 p_low)/A1`` for ``F_ref >= 0``, ``p2_ref = (A1 p_low - F_ref)/A2``
+  for ``F_ref < 0``.  The two roles are blended with a smoothstep weight over
+  ``|F_ref| < blend_band_N``; the blend keeps ``A1 p1_ref - A2 p2_ref = F_ref`` exactly.
+* compensators (feedforward, added before saturation) by controller name:
+
+  ====== ====================================================
+  pid    none
+  pt     G_ff3 (F_ref)
+  vl     G_xc1, G_pc1, G_xc2, G_pc2
+  pl     G_xc3
+  vlpl   vl + pl
+  fl     G_ff1, G_ff2, G_ff3 + vl + pl
+  ====== ====================================================
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, Mapping
+
+from hil.kernel.errors import ConfigError
+
+from . import compensators as comp
+from .base import Commands, Controller, Measurements
+from .filters import FilteredLTI
+from .pid import PID
+
+FEATURES: dict[str, tuple[str, ...]] = {
+    "pid": (),
+    "pt": ("G_ff3",),
+    "vl": ("G_xc1", "G_pc1", "G_xc2", "G_pc2"),
+    "pl": ("G_xc3",),
+    "vlpl": ("G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
+    "fl": ("G_ff1", "G_ff2", "G_ff3", "G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
+}
+
+
+def smoothstep(x: float) -> float:
+    """0 for x <= 0, 1 for x >= 1, C1-smooth in between."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    return x * x * (3.0 - 2.0 * x)
+
+
+def pressure_refs(F_ref: float, A1: float, A2: float, p_low: float, band_N: float) -> tuple[float, float, float]:
+    """``(p1_ref, p2_ref, w)``: chamber pressure references and the chamber-1-high weight ``w``."""
+    w = smoothstep(0.5 + F_ref / (2.0 * band_N))
+    p1_hi = (F_ref + A2 * p_low) / A1
+    p2_hi = (A1 * p_low - F_ref) / A2
+    return w * p1_hi + (1.0 - w) * p_low, (1.0 - w) * p2_hi + w * p_low, w
+
+
+class PcdsController(Controller):
+    """PID baseline plus a chosen set of compensators (see the module docstring)."""
+
+    def __init__(self, nominal, period_s: float, features: Iterable[str] = (), *,
+                 sign_error: str | Iterable[str] | None = None,
+                 comp_gain: Mapping[str, float] | None = None, name: str = "custom") -> None:
+        if not (period_s > 0.0):
+            raise ConfigError(f"controller period_s must be > 0, got {period_s!r}")
+        self.name = name
+        self.period_s = float(period_s)
+        self.nominal = nominal
+        v = nominal.values
+        self.A1, self.A2 = v["cylinder.A1"], v["cylinder.A2"]
+        self.p_low = v["tank.p_tank"]
+        self.band_N = v["control.blend_band_N"]
+        self.u_max = v["control.u_max_V"]
+        dt = self.period_s
+        aw = v["control.aw_gain"]
+        self.pid_force = PID(v["control.pump.kp"], v["control.pump.ki"], v["control.pump.kd"], dt,
+                             d_filter_hz=v["control.pump.d_filter_hz"], u_max=self.u_max, aw_gain=aw)
+        self.pid_p1 = PID(v["control.valve.kp"], v["control.valve.ki"], v["control.valve.kd"], dt,
+                          d_filter_hz=v["control.valve.d_filter_hz"], u_max=self.u_max, aw_gain=aw)
+        self.pid_p2 = PID(v["control.valve.kp"], v["control.valve.ki"], v["control.valve.kd"], dt,
+                          d_filter_hz=v["control.valve.d_filter_hz"], u_max=self.u_max, aw_gain=aw)
+        self.features = tuple(features)
+        for f in self.features:
+            if f not in comp.COMPENSATORS:
+                raise ConfigError(f"unknown compensator {f!r}; known: {', '.join(comp.COMPENSATORS)}")
+        if sign_error is None:
+            flips: tuple[str, ...] = ()
+        elif isinstance(sign_error, str):
+            flips = (sign_error,)
+        else:
+            flips = tuple(sign_error)
+        for f in flips:
+            if f not in self.features:
+                raise ConfigError(f"sign_error {f!r} names no compensator of controller {name!r} "
+                                  f"(it has: {', '.join(self.features) or 'none'})")
+        gains = dict(comp_gain or {})
+        for f in gains:
+            if f not in self.features:
+                raise ConfigError(f"comp_gain {f!r} names no compensator of controller {name!r}")
+        self.scale = {f: float(gains.get(f, 1.0)) * (-1.0 if f in flips else 1.0) for f in self.features}
+        lp = nominal.linear()
+        self.linear_params = lp
+        fc, zc = v["control.comp_filter_hz"], v["control.comp_filter_zeta"]
+        self.comps: dict[str, FilteredLTI] = {}
+        for f in self.features:
+            num, den = comp.compensator_tf(f, lp)
+            self.comps[f] = FilteredLTI(num, den, dt, fc, zc)
+        self.last: dict[str, float] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        for c in (self.pid_force, self.pid_p1, self.pid_p2, *self.comps.values()):
+            c.reset()
+        self.last = {}
+
+    def _c(self, name: str, u: float) -> float:
+        c = self.comps.get(name)
+        if c is None:
+            return 0.0
+        y = self.scale[name] * c.update(u)
+        self.last[name] = y
+        return y
+
+    def update(self, m: Measurements) -> Commands:
+        F = self.A1 * m.p1_Pa - self.A2 * m.p2_Pa
+        p1_ref, p2_ref, w = pressure_refs(m.force_ref_N, self.A1, self.A2, self.p_low, self.band_N)
+        ff_drive = self._c("G_xc3", m.x_L_m) + self._c("G_ff3", m.force_ref_N)
+        ff_v1 = self._c("G_xc1", m.x_L_m) - self._c("G_pc1", m.p2_Pa) + self._c("G_ff1", p1_ref)
+        ff_v2 = -self._c("G_xc2", m.x_L_m) - self._c("G_pc2", m.p1_Pa) + self._c("G_ff2", p2_ref)
+        drive = self.pid_force.update(m.force_ref_N, F, ff_drive)
+        v1 = self.pid_p1.update(p1_ref, m.p1_Pa, ff_v1)
+        v2 = self.pid_p2.update(p2_ref, m.p2_Pa, ff_v2)
+        self.last.update(force_N=F, p1_ref_Pa=p1_ref, p2_ref_Pa=p2_ref, w_high1=w,
+                         ff_drive_V=ff_drive, ff_valve1_V=ff_v1, ff_valve2_V=ff_v2)
+        return Commands(drive_V=drive, valve1_V=v1, valve2_V=v2)

@@ -1,0 +1,93 @@
+"""Discrete realisations of the compensators: filtered, Tustin-discretised LTI blocks.
+
+Every compensator ``G(s) = N(s)/D(s)`` of the paper has a numerator of order
+two at most (terms above ``s^2`` are dropped, as the paper does) and needs the
+first and second derivatives of its input.  Firmware cannot differentiate a
+sampled, noisy signal exactly, so each compensator is realised as
+
+    G(s) * F(s),   F(s) = w_f^2 / (s^2 + 2 zeta_f w_f s + w_f^2)
+
+(a 2nd-order low pass, Butterworth for ``zeta_f = 1/sqrt(2)``): ``N(s) F(s)``
+is a state-variable filter that outputs the filtered signal and its filtered
+first and second derivatives, weighted by N's coefficients.  The product is
+proper and is discretised with the bilinear (Tustin) rule, prewarped at
+``w_f``, into a state-space recursion.  Below ``w_f`` the realisation follows
+``G(s)``; ``tests/test_control_compensators.py`` checks the frequency response.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import signal
+
+
+def lowpass2_poly(f_hz: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of the 2nd-order low pass ``F(s)``."""
+    w = 2.0 * math.pi * f_hz
+    return np.array([w * w]), np.array([1.0, 2.0 * zeta * w, w * w])
+
+
+class FilteredLTI:
+    """``y = G(s) F(s) u`` as a discrete state-space recursion at period ``dt``.
+
+    ``num``, ``den``: continuous coefficients of ``G`` (highest power first).
+    ``steady_start``: on the first sample after a reset, put the state at the
+    steady state of that input (so a constant offset, e.g. the loading
+    cylinder resting at x_L != 0, causes no start-up transient).
+    """
+
+    def __init__(self, num, den, dt: float, f_hz: float, zeta: float = 1 / math.sqrt(2.0), *,
+                 steady_start: bool = True) -> None:
+        fn, fd = lowpass2_poly(f_hz, zeta)
+        self.num_g = np.atleast_1d(np.asarray(num, float))
+        self.den_g = np.atleast_1d(np.asarray(den, float))
+        self.num_c = np.polymul(self.num_g, fn)
+        self.den_c = np.polymul(self.den_g, fd)
+        self.dt = float(dt)
+        self.f_hz = float(f_hz)
+        self.zeta = float(zeta)
+        lead = self.den_c[0]
+        A, B, C, D = signal.tf2ss(self.num_c / lead, self.den_c / lead)
+        w = 2.0 * math.pi * f_hz
+        # Tustin prewarped at w_f: the bilinear rule with the stretched step T
+        T = 2.0 * math.tan(w * self.dt / 2.0) / w
+        Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), T, method="bilinear")
+        self.Ad, self.Bd = np.asarray(Ad, float), np.asarray(Bd, float).ravel()
+        self.Cd, self.Dd = np.asarray(Cd, float).ravel(), float(np.asarray(Dd).ravel()[0])
+        self.steady_start = steady_start
+        n = self.Ad.shape[0]
+        self._x_ss_per_u = np.linalg.solve(np.eye(n) - self.Ad, self.Bd)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = np.zeros(self.Ad.shape[0])
+        self._started = False
+
+    def update(self, u: float) -> float:
+        """Feed one sample, return one output sample."""
+        if not self._started:
+            self._started = True
+            if self.steady_start:
+                self.x = self._x_ss_per_u * u
+        y = float(self.Cd @ self.x) + self.Dd * u
+        self.x = self.Ad @ self.x + self.Bd * u
+        return y
+
+    def dfreqresp(self, f_hz) -> np.ndarray:
+        """Frequency response of the discrete realisation at ``f_hz`` (complex)."""
+        f = np.atleast_1d(np.asarray(f_hz, float))
+        n = self.Ad.shape[0]
+        out = np.empty(f.size, complex)
+        for k, fk in enumerate(f):
+            z = np.exp(1j * 2.0 * math.pi * fk * self.dt)
+            out[k] = self.Cd @ np.linalg.solve(z * np.eye(n) - self.Ad, self.Bd) + self.Dd
+        return out
+
+    def cfreqresp(self, f_hz, with_filter: bool = True) -> np.ndarray:
+        """Frequency response of the continuous ``G F`` (``with_filter``) or of ``G`` alone."""
+        s = 1j * 2.0 * math.pi * np.atleast_1d(np.asarray(f_hz, float))
+        if with_filter:
+            return np.polyval(self.num_c, s) / np.polyval(self.den_c, s)
+        return np.polyval(self.num_g, s) / np.polyval(self.den_g, s)
