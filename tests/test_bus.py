@@ -1,0 +1,114 @@
+"""The bus factory: host-local default, run isolation, own-echo filtering,
+configuration through the environment, and SocketCAN where the kernel has it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import time
+
+import can
+import pytest
+
+from hil.kernel.bus import BusConfig, BusEndpoint, afcan_available, is_host_local_group
+from hil.kernel.errors import ConfigError
+from hil.kernel.protocol import Protocol
+
+PROTO = Protocol()
+
+
+def _frame(step: int) -> can.Message:
+    return PROTO.can_message("ForceSetpoint", {"ForceRef": float(step), "Step": step}, step)
+
+
+def _collect(endpoint: BusEndpoint, want: int, timeout_s: float = 3.0) -> list[can.Message]:
+    got: list[can.Message] = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < want and time.monotonic() < deadline:
+        endpoint.wait_readable(0.05)
+        got.extend(endpoint.poll())
+    return got
+
+
+def test_default_bus_is_interface_local_and_unique_per_run():
+    a, b = BusConfig().resolved(), BusConfig().resolved()
+    assert a.interface == "udp_multicast"
+    assert is_host_local_group(a.channel)
+    assert (a.channel, a.port) != (b.channel, b.port)
+
+
+@pytest.mark.parametrize("group", ["ff15::1234", "ff02::1", "239.1.2.3", "not-an-address"])
+def test_groups_that_could_leave_the_host_are_refused(group):
+    with pytest.raises(ConfigError, match="interface-local"):
+        BusConfig(channel=group, port=50000).resolved()
+
+
+def test_environment_round_trip():
+    cfg = BusConfig(options={"hop_limit": 1}).resolved()
+    back = BusConfig.from_env(cfg.to_env())
+    assert back == cfg
+    with pytest.raises(ConfigError, match="HIL_CAN_OPTIONS"):
+        BusConfig.from_env({"HIL_CAN_OPTIONS": "[1, 2]"})
+
+
+def test_own_frames_are_dropped_and_counted():
+    cfg = BusConfig().resolved()
+    with BusEndpoint(cfg, "plant") as plant, BusEndpoint(cfg, "dut") as dut:
+        for step in range(5):
+            plant.send(_frame(step))
+        got = _collect(dut, 5)
+        assert [PROTO.decode(m).signals["Step"] for m in got] == [0, 1, 2, 3, 4]
+        _collect(plant, 1, timeout_s=0.2)
+        assert plant.poll() == []
+        assert plant.own_echo == 5
+
+
+def test_frames_cross_processes_and_parallel_runs_do_not_hear_each_other():
+    run_a, run_b = BusConfig().resolved(), BusConfig().resolved()
+    script = textwrap.dedent(
+        """
+        import sys, time
+        from hil.kernel.bus import BusConfig, BusEndpoint
+        from hil.kernel.protocol import Protocol
+        p = Protocol()
+        with BusEndpoint(BusConfig.from_env(), "sender") as ep:
+            time.sleep(0.3)
+            for i in range(20):
+                ep.send(p.can_message("ForceSetpoint", {"ForceRef": 1.0, "Step": i}, i))
+        """
+    )
+    with BusEndpoint(run_a, "listener-a") as listen_a, BusEndpoint(run_b, "listener-b") as listen_b:
+        env = {**__import__("os").environ, **run_a.to_env()}
+        subprocess.run([sys.executable, "-c", script], env=env, check=True, timeout=60)
+        got_a = _collect(listen_a, 20)
+        got_b = _collect(listen_b, 1, timeout_s=0.3)
+    assert len(got_a) == 20
+    assert got_b == []
+
+
+def test_undecodable_datagrams_are_counted_not_raised():
+    import socket
+
+    cfg = BusConfig().resolved()
+    with BusEndpoint(cfg, "plant") as plant:
+        sock = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, 1)
+        sock.sendto(b"\xc1 garbage", (cfg.channel, cfg.port))
+        sock.close()
+        plant.wait_readable(1.0)
+        assert plant.poll() == []
+        assert plant.undecodable == 1
+
+
+@pytest.mark.skipif(not afcan_available(), reason="this kernel has no SocketCAN (AF_CAN); vcan tests need it")
+def test_socketcan_vcan0_round_trip():
+    cfg = BusConfig(interface="socketcan", channel="vcan0")
+    try:
+        a, b = BusEndpoint(cfg, "a"), BusEndpoint(cfg, "b")
+    except Exception as err:  # AF_CAN exists but no vcan0 configured
+        pytest.skip(f"AF_CAN present but vcan0 unavailable: {err}")
+    with a, b:
+        a.send(_frame(3))
+        got = _collect(b, 1)
+    assert PROTO.decode(got[0]).signals["Step"] == 3

@@ -1,0 +1,138 @@
+"""The protocol: every message round-trips, the CRC catches every single-bit
+flip, counters wrap, strict encoding refuses out-of-range values, and decoding
+never raises on malformed frames."""
+
+from __future__ import annotations
+
+import can
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from hil.kernel.errors import ProtocolError
+from hil.kernel.protocol import COUNTER_MODULO, CounterMonitor, FrameStats, Protocol, crc8_sae_j1850, frame_crc
+
+PROTO = Protocol()
+
+
+def _crc8_bitwise(data: bytes) -> int:
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def _example_signals(name: str) -> dict[str, float]:
+    """Mid-range non-trivial values for every payload signal of ``name``."""
+    msg = PROTO.message(name)
+    values = {}
+    for sig in msg.signals:
+        if sig.name in ("CRC", "Counter"):
+            continue
+        span = sig.maximum - sig.minimum
+        raw = round((sig.minimum + 0.37 * span - sig.offset) / sig.scale)
+        values[sig.name] = raw * sig.scale + sig.offset
+    return values
+
+
+def test_crc8_matches_catalogued_check_value():
+    assert crc8_sae_j1850(b"123456789") == 0x4B
+
+
+@given(st.binary(min_size=0, max_size=16))
+def test_crc8_table_equals_bitwise_reference(data):
+    assert crc8_sae_j1850(data) == _crc8_bitwise(data)
+
+
+def test_frame_crc_covers_data_id():
+    payload = bytes(8)
+    assert frame_crc(0x110, payload) != frame_crc(0x111, payload)
+
+
+@pytest.mark.parametrize("name", PROTO.names)
+def test_every_message_round_trips(name):
+    signals = _example_signals(name)
+    data = PROTO.encode(name, signals, counter=11)
+    assert len(data) == 8
+    decoded = PROTO.decode_raw(PROTO.frame_id(name), data)
+    assert decoded.status == "ok"
+    assert decoded.name == name
+    assert decoded.counter == 11
+    for key, value in signals.items():
+        assert decoded.signals[key] == pytest.approx(value)
+
+
+@pytest.mark.parametrize("name", PROTO.names)
+def test_crc_catches_every_single_bit_flip(name):
+    data = PROTO.encode(name, _example_signals(name), counter=3)
+    for bit in range(64):
+        flipped = bytearray(data)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        assert PROTO.decode_raw(PROTO.frame_id(name), bytes(flipped)).status == "bad_crc", bit
+
+
+def test_counter_wraps_modulo_16():
+    data = PROTO.encode("ForceSetpoint", {"ForceRef": 0.0, "Step": 0}, counter=COUNTER_MODULO + 5)
+    assert PROTO.decode_raw(0x112, data).counter == 5
+
+
+def test_counter_monitor_classifies_sequence_gaps_and_repeats():
+    mon = CounterMonitor()
+    assert mon.check(14) == 0  # first frame
+    assert mon.check(15) == 0
+    assert mon.check(0) == 0  # wrap is in sequence
+    assert mon.check(0) == -1  # repeat
+    assert mon.check(3) == 2  # 1 and 2 lost
+    assert mon.check(2) == 14  # a jump backwards reads as a long gap
+
+
+def test_strict_encoding_names_message_signal_and_value():
+    with pytest.raises(ProtocolError, match=r"DutCommand: DriveCmd = 40000"):
+        PROTO.encode("DutCommand", {"StepEcho": 0, "DriveCmd": 40000, "Valve1Cmd": 0, "Valve2Cmd": 0}, 0)
+    with pytest.raises(ProtocolError, match="nan"):
+        PROTO.encode("DutCommand", {"StepEcho": 0, "DriveCmd": float("nan"), "Valve1Cmd": 0, "Valve2Cmd": 0}, 0)
+    with pytest.raises(ProtocolError, match="Valve2Cmd.*missing"):
+        PROTO.encode("DutCommand", {"StepEcho": 0, "DriveCmd": 0, "Valve1Cmd": 0}, 0)
+    with pytest.raises(ProtocolError, match="no message 'Nope'"):
+        PROTO.encode("Nope", {}, 0)
+
+
+@pytest.mark.parametrize(
+    "frame, status",
+    [
+        (can.Message(arbitration_id=0x112, data=bytes(7), is_extended_id=False), "bad_length"),
+        (can.Message(arbitration_id=0x7FF, data=bytes(8), is_extended_id=False), "unknown_id"),
+        (can.Message(arbitration_id=0x112, data=bytes(8), is_extended_id=True), "extended_id"),
+        (can.Message(arbitration_id=0x112, is_remote_frame=True, dlc=8, is_extended_id=False), "remote"),
+        (can.Message(is_error_frame=True), "error_frame"),
+        (can.Message(arbitration_id=0x112, data=bytes(12), is_fd=True, is_extended_id=False), "fd_frame"),
+    ],
+)
+def test_malformed_frames_decode_to_their_kind(frame, status):
+    assert PROTO.decode(frame).status == status
+
+
+@settings(max_examples=300)
+@given(
+    arbitration_id=st.integers(0, 0x1FFFFFFF),
+    data=st.binary(max_size=8),
+    extended=st.booleans(),
+    remote=st.booleans(),
+)
+def test_decode_never_raises_and_stats_add_up(arbitration_id, data, extended, remote):
+    if not extended:
+        arbitration_id &= 0x7FF
+    frame = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=extended,
+                        is_remote_frame=remote, dlc=len(data))
+    stats = FrameStats()
+    stats.count(PROTO.decode(frame).status)
+    counted = stats.as_dict()
+    assert counted["received"] == 1
+    assert sum(v for k, v in counted.items() if k not in ("received", "sent")) == 1
+
+
+def test_bus_load_at_1kHz_fits_a_1Mbit_bus():
+    load = PROTO.bus_load(1_000_000)
+    # four 8-byte frames per millisecond plus two 50 Hz status frames, worst-case stuffing
+    assert 0.40 < load["load_fraction"] < 0.60
