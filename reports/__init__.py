@@ -1,0 +1,33 @@
+"""Report generation: HTML campaign reports, plots, paper-vs-ours tables, rerun files.
+
+Public entry points (imported lazily, so ``import reports`` stays cheap):
+
+* :func:`build_report` (``reports.html``): campaign results JSON -> ``index.html``.
+* :func:`markdown_summary` (``reports.markdown``): results -> Markdown for CI job pages.
+* :func:`make_rrd`, :func:`view` (``reports.rerun_view``): run directory -> rerun ``.rrd``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["build_report", "markdown_summary", "make_rrd", "view"]
+
+_LAZY = {
+    "build_report": "reports.html",
+    "markdown_summary": "reports.markdown",
+    "make_rrd": "reports.rerun_view",
+    "view": "reports.rerun_view",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'reports' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

@@ -1,0 +1,273 @@
+"""Rerun ``.rrd`` files made from a run directory's ``recording.mcap``, for triage.
+
+:func:`make_rrd` converts one recording with column sends (one ``send_columns``
+per entity, never a log call per sample) and a default blueprint that puts side
+by side: force reference vs force, force error, chamber pressures, piston and
+loading-cylinder positions, the three commands, tick lateness, and the event log.
+:func:`view` makes the file and opens the viewer when there is a display.
+
+Entities (timelines ``sim_time`` = the step's simulated time, ``step``):
+
+==========================  ===============================================
+``/force/ref``, ``/force/actual``   F_ref (setpoint) and true force F, N
+``/force/error``            F_ref - F, N
+``/pressure/p1``, ``p2``    true chamber pressures, bar (and ``p1_ref`` /
+                            ``p2_ref`` when the recording has them)
+``/position/x_p``           piston position, mm
+``/position/x_L``, ``x_L_ref``  loading-cylinder position and its reference, mm
+``/command/drive_V`` ...    drive and valve commands as applied, V
+``/timing/lateness_us``     tick lateness, us (``/timing/overrun`` 0/1)
+``/sensors/<name>``         sensor values as sent (mV, rpm)
+``/truth/<name>``           every other true plant value, SI units
+``/events``                 text log of events; ``/can/anomalies`` text log of
+                            frames whose status is not ``ok``
+==========================  ===============================================
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from hil.kernel.errors import RecordingError
+from hil.kernel.recording import Recording, read_recording
+
+__all__ = ["make_rrd", "view", "pick_truth_columns", "APPLICATION_ID"]
+
+APPLICATION_ID = "pcds_hil"
+
+#: How truth column names are recognised (first match wins), so the emulator may
+#: name them ``force_N``, ``F_N``, ``p1_Pa``, ``x_p_m``, ``x_L_m`` etc.
+_TRUTH_PATTERNS: dict[str, Sequence[str]] = {
+    "force": (r"^force_N$", r"^F_N$", r"^F$", r"^force(_meas)?(_N)?$", r"^F_(out|load|cyl)_N$"),
+    "p1": (r"^p1_Pa$", r"^p_?1(_Pa)?$", r"^p1_bar$"),
+    "p2": (r"^p2_Pa$", r"^p_?2(_Pa)?$", r"^p2_bar$"),
+    "p1_ref": (r"^p1_ref(_Pa)?$", r"^p1_ref_bar$"),
+    "p2_ref": (r"^p2_ref(_Pa)?$", r"^p2_ref_bar$"),
+    "x_p": (r"^x_p(_m)?$", r"^xp(_m)?$", r"^x_piston(_m)?$", r"^x(_m)?$"),
+    "x_L": (r"^x_L(_m)?$", r"^xL(_m)?$", r"^x_load(_m)?$"),
+}
+
+
+def pick_truth_columns(names: Sequence[str]) -> dict[str, str]:
+    """Map roles (force, p1, p2, p1_ref, p2_ref, x_p, x_L) to truth column names."""
+    out: dict[str, str] = {}
+    for role, patterns in _TRUTH_PATTERNS.items():
+        for pat in patterns:
+            hit = next((n for n in names if re.match(pat, n) and n not in out.values()), None)
+            if hit is not None:
+                out[role] = hit
+                break
+    return out
+
+
+def _pressure_scale(name: str) -> float:
+    return 1.0 if name.endswith("_bar") else 1e-5  # Pa -> bar
+
+
+def _period_s(rec: Recording) -> float:
+    for key in ("period_s", "control_period_s", "dt_s"):
+        v = rec.metadata.get(key)
+        if isinstance(v, (int, float)) and v > 0:
+            return float(v)
+    t, s = rec.truth["t_s"], rec.truth["step"]
+    if len(t) > 1 and s[-1] != s[0]:
+        return float((t[-1] - t[0]) / (s[-1] - s[0]))
+    return 1e-3
+
+
+def _ns_to_sim_s(rec: Recording, t_ns: np.ndarray, period: float) -> np.ndarray:
+    """Map times on the run clock (frames, events) to simulated time via the ticks."""
+    t_ns = np.asarray(t_ns, dtype=np.float64)
+    ticks = rec.ticks
+    if ticks.n_rows >= 2:
+        order = np.argsort(ticks["actual_ns"], kind="stable")
+        return np.interp(t_ns, ticks["actual_ns"][order].astype(np.float64),
+                         ticks["step"][order].astype(np.float64)) * period
+    return t_ns * 1e-9
+
+
+def make_rrd(run_dir: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
+    """Write ``run_dir/recording.rrd`` (or ``out``) from ``run_dir/recording.mcap``; return its path.
+
+    Raises :class:`RecordingError` when the run directory has no readable
+    recording.  A truncated recording is converted up to where it ends, and the
+    truncation is logged to ``/events``.
+    """
+    import rerun as rr
+
+    run_dir = Path(run_dir)
+    mcap = run_dir / "recording.mcap"
+    if not mcap.is_file():
+        raise RecordingError(f"make_rrd: no recording.mcap in {str(run_dir)!r}")
+    rec = read_recording(mcap)
+    out = Path(out) if out is not None else run_dir / "recording.rrd"
+    tmp = out.with_name(out.name + ".part")
+
+    stream = rr.RecordingStream(application_id=APPLICATION_ID,
+                                recording_id=uuid.uuid5(uuid.NAMESPACE_URL, str(run_dir.resolve())))
+    stream.save(tmp, default_blueprint=_blueprint(rec))
+    period = _period_s(rec)
+
+    def scalars(entity: str, steps: np.ndarray, t_s: np.ndarray, values: np.ndarray,
+                label: str | None = None) -> None:
+        if len(values) == 0:
+            return
+        if label is not None:
+            stream.log(entity, rr.SeriesLines(names=label), static=True)
+        stream.send_columns(
+            entity,
+            indexes=[rr.TimeColumn("step", sequence=np.asarray(steps, dtype=np.int64)),
+                     rr.TimeColumn("sim_time", duration=np.asarray(t_s, dtype=np.float64))],
+            columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+        )
+
+    tr, sp, cm, se = rec.truth, rec.setpoint, rec.command, rec.sensors
+    roles = pick_truth_columns(rec.truth_names)
+
+    # force reference, force, force error
+    scalars("force/ref", sp["step"], sp["t_s"], sp["force_ref_N"], "F_ref [N]")
+    if "force" in roles:
+        f = tr[roles["force"]]
+        scalars("force/actual", tr["step"], tr["t_s"], f, "F [N]")
+        common, i_sp, i_tr = np.intersect1d(sp["step"], tr["step"], assume_unique=True,
+                                            return_indices=True)
+        scalars("force/error", common, tr["t_s"][i_tr], sp["force_ref_N"][i_sp] - f[i_tr],
+                "F_ref - F [N]")
+    # pressures (bar)
+    for role in ("p1", "p2", "p1_ref", "p2_ref"):
+        if role in roles:
+            name = roles[role]
+            scalars(f"pressure/{role}", tr["step"], tr["t_s"], tr[name] * _pressure_scale(name),
+                    f"{role} [bar]")
+    # positions (mm)
+    for role in ("x_p", "x_L"):
+        if role in roles:
+            scalars(f"position/{role}", tr["step"], tr["t_s"], tr[roles[role]] * 1e3, f"{role} [mm]")
+    scalars("position/x_L_ref", sp["step"], sp["t_s"], sp["x_L_ref_m"] * 1e3, "x_L_ref [mm]")
+    # commands
+    for name in ("drive_V", "valve1_V", "valve2_V"):
+        scalars(f"command/{name}", cm["step"], cm["t_s"], cm[name], f"{name[:-2]} [V]")
+    if cm.n_rows and np.isfinite(cm["latency_us"]).any():
+        scalars("timing/command_latency_us", cm["step"], cm["t_s"], cm["latency_us"],
+                "command latency [us]")
+    # timing
+    tk = rec.ticks
+    if tk.n_rows:
+        t_tick = tk["step"] * period
+        scalars("timing/lateness_us", tk["step"], t_tick, tk["lateness_ns"] * 1e-3, "lateness [us]")
+        scalars("timing/overrun", tk["step"], t_tick, tk["overrun"].astype(np.float64), "overrun")
+    # sensors and the remaining truth columns
+    for name in ("p1_mV", "p2_mV", "ptank_mV", "xL_mV", "motor_speed_rpm"):
+        scalars(f"sensors/{name}", se["step"], se["t_s"], se[name], name)
+    used = set(roles.values())
+    for name in rec.truth_names:
+        if name not in used:
+            scalars(f"truth/{name}", tr["step"], tr["t_s"], tr[name], name)
+
+    # events and anomalous frames as text logs
+    texts, levels, times = [], [], []
+    for ev in rec.events:
+        texts.append(f"{ev.get('kind')}: {ev.get('detail')}")
+        levels.append("WARN" if re.search(r"stop|fault|error|timeout", str(ev.get("kind")), re.I)
+                      else "INFO")
+        times.append(ev.get("t_ns", 0))
+    if rec.truncated:
+        texts.append(f"recording truncated: {rec.truncation}")
+        levels.append("ERROR")
+        times.append(int(rec.frames["t_ns"][-1]) if rec.frames.n_rows else 0)
+    _text_log(stream, rr, "events", rec, np.asarray(times, dtype=np.int64), texts, levels, period)
+
+    fr = rec.frames
+    if fr.n_rows:
+        bad = np.flatnonzero(fr["status"] != "ok")[:20000]
+        if len(bad):
+            texts = [f"{fr['direction'][i]} 0x{int(fr['arbitration_id'][i]):X} "
+                     f"{fr['name'][i] or '?'}: {fr['status'][i]} data={bytes(fr['data'][i]).hex()}"
+                     for i in bad]
+            _text_log(stream, rr, "can/anomalies", rec, fr["t_ns"][bad], texts, ["WARN"] * len(bad), period)
+
+    stream.flush()
+    stream.disconnect()
+    os.replace(tmp, out)
+    return out
+
+
+def _text_log(stream, rr, entity: str, rec: Recording, t_ns: np.ndarray, texts: list[str],
+              levels: list[str], period: float) -> None:
+    if not texts:
+        return
+    t_s = _ns_to_sim_s(rec, t_ns, period)
+    stream.send_columns(
+        entity,
+        indexes=[rr.TimeColumn("step", sequence=np.round(t_s / period).astype(np.int64)),
+                 rr.TimeColumn("sim_time", duration=t_s)],
+        columns=rr.TextLog.columns(text=texts, level=levels),
+    )
+
+
+def _blueprint(rec: Recording):
+    import rerun.blueprint as rrb
+
+    md = rec.metadata
+    title = " / ".join(str(md[k]) for k in ("condition", "controller", "mode") if k in md) or "run"
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Grid(
+                rrb.TimeSeriesView(origin="/force", name="Force reference vs force",
+                                   contents=["+ /force/ref", "+ /force/actual"]),
+                rrb.TimeSeriesView(origin="/force/error", name="Force error F_ref - F"),
+                rrb.TimeSeriesView(origin="/pressure", name="Chamber pressures [bar]"),
+                rrb.TimeSeriesView(origin="/position", name="Piston and loading cylinder [mm]"),
+                rrb.TimeSeriesView(origin="/command", name="Commands as applied [V]"),
+                rrb.TimeSeriesView(origin="/timing", name="Tick lateness [us]",
+                                   contents=["+ /timing/lateness_us"]),
+                grid_columns=2,
+                name=title,
+            ),
+            rrb.Tabs(
+                rrb.TextLogView(origin="/events", name="Events"),
+                rrb.TextLogView(origin="/can", name="CAN anomalies"),
+                rrb.TimeSeriesView(origin="/sensors", name="Sensors as sent"),
+                rrb.TimeSeriesView(origin="/truth", name="Other plant states"),
+            ),
+            row_shares=[4, 1],
+        ),
+        collapse_panels=False,
+    )
+
+
+def _has_display() -> bool:
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _rerun_command() -> list[str]:
+    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    return [exe] if Path(exe).exists() else [sys.executable, "-m", "rerun"]
+
+
+def view(run_dir: str | os.PathLike, open_viewer: bool | None = None) -> Path:
+    """Make ``run_dir/recording.rrd`` and open it in the rerun viewer.
+
+    ``open_viewer=None`` opens the viewer only when a display is present;
+    otherwise (or with ``False``) the path and the command to open it are printed.
+    """
+    rrd = make_rrd(run_dir)
+    if open_viewer is None:
+        open_viewer = _has_display()
+    if open_viewer:
+        subprocess.Popen([*_rerun_command(), str(rrd)], start_new_session=True)
+        print(f"opened {rrd} in the rerun viewer")
+    else:
+        print(f"rerun recording: {rrd}\nopen it with:   rerun {rrd}")
+    return rrd
