@@ -1,0 +1,278 @@
+"""Plant parameters: declared keys, the shipped default file, validated loading.
+
+Every parameter of the PCDS model (paper Section III, eqs. 1-25), of the loading
+rig and of the sensors is declared once in :data:`PLANT_SCHEMA` with its SI
+unit, allowed range and a one-line description.  The *values* and their
+*sources* live in ``default_params.toml`` beside this module (format of
+:mod:`hil.kernel.config`: ``key = { value = ..., unit = "...", source = "..." }``,
+TOML sub-tables become dotted names such as ``pump.D_p``).
+
+:func:`load_plant_params` layers, lowest first: the shipped file (which must
+define every key), an optional user file (may define only some keys),
+environment variables ``PCDS_PLANT_<TABLE>_<KEY>``, explicit ``overrides``.
+Cross-checks between keys (A2 < A1, relief above tank, ...) follow; any error
+is a :class:`~hil.kernel.errors.ConfigError` naming file, key and what is allowed.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from hil.kernel.config import Key, Schema, read_toml_flat
+from hil.kernel.errors import ConfigError
+
+DEFAULT_PARAMS_PATH = Path(__file__).with_name("default_params.toml")
+
+_M3SPA = "m^3/(s*Pa)"
+
+
+def _k(name: str, unit: str, lo: float | None, hi: float | None, desc: str, typ: type = float) -> Key:
+    # Values come from the shipped TOML file; the schema only declares unit, range, meaning.
+    return Key(name=name, default=None, unit=unit, description=desc, min=lo, max=hi, type=typ)
+
+
+PLANT_SCHEMA = Schema(
+    name="plant parameters",
+    env_prefix="PCDS_PLANT_",
+    keys=(
+        # fluid
+        _k("fluid.beta_e", "Pa", 1e8, 3e9, "effective bulk modulus of oil + hoses (eqs. 21-22 beta_e)"),
+        _k("fluid.rho", "kg/m^3", 600.0, 1200.0, "oil density (eq. 20 rho)"),
+        _k("fluid.p_atm", "Pa", 5e4, 1.2e5, "ambient pressure; gauge + p_atm = absolute"),
+        _k("fluid.p_cav_abs", "Pa", 0.0, 5e4, "cavitation floor, absolute pressure"),
+        _k("fluid.p_cav_knee", "Pa", 1e2, 1e5, "smoothing width of the cavitation floor"),
+        # servo motor and drive (eqs. 1-5)
+        _k("motor.Kt", "N*m/A", 0.05, 5.0, "torque constant (eq. 3 K_t)"),
+        _k("motor.Ke", "V*s/rad", 0.05, 5.0, "back-EMF constant (eq. 2 K_c)"),
+        _k("motor.R", "ohm", 0.01, 50.0, "armature resistance (eq. 1 R)"),
+        _k("motor.L", "H", 1e-5, 0.1, "armature inductance (eq. 1 L)"),
+        _k("motor.J", "kg*m^2", 1e-5, 0.1, "inertia of motor + pump on the shaft (eq. 4 J)"),
+        _k("motor.B", "N*m*s/rad", 0.0, 0.1, "viscous friction of motor and pump (eq. 4 B_p)"),
+        _k("motor.i_max", "A", 0.1, 200.0, "drive current limit"),
+        _k("motor.U_bus", "V", 12.0, 1000.0, "drive DC bus voltage (armature voltage limit)"),
+        _k("motor.w_max", "rad/s", 1.0, 2000.0, "drive speed limit"),
+        _k("motor.w_band", "rad/s", 0.1, 500.0, "width of the speed-limit current ramp"),
+        _k("drive.K_V", "A/V", 0.01, 100.0, "current reference per command volt (eq. 5 K_V)"),
+        _k("drive.Kp_i", "V/A", 0.0, 1e4, "current loop PI proportional gain (eq. 5 K_PI)"),
+        _k("drive.Ki_i", "V/(A*s)", 0.0, 1e7, "current loop PI integral gain (eq. 5 K_PI)"),
+        _k("encoder.counts_per_rev", "", 16, 2**24, "motor encoder resolution", int),
+        # gear pump (eqs. 6-10)
+        _k("pump.D_p", "m^3/rad", 1e-9, 2e-6, "pump displacement per radian (eqs. 6-7 D_p)"),
+        _k("pump.K_ip", _M3SPA, 0.0, 1e-10, "internal leakage coefficient (eq. 8 K_ip)"),
+        _k("pump.K_ep", _M3SPA, 0.0, 1e-10, "external leakage coefficient per port (eqs. 9-10 K_im)"),
+        _k("pump.V_P", "m^3", 0.0, 1e-3, "pump cavity volume per side (eq. 23 V_P1, V_P2)"),
+        # asymmetric cylinder (eqs. 21-24)
+        _k("cylinder.A1", "m^2", 1e-5, 1e-2, "rodless chamber piston area (eq. 21 A_1)"),
+        _k("cylinder.A2", "m^2", 1e-6, 1e-2, "rod chamber annulus area (eq. 22 A_2)"),
+        _k("cylinder.stroke", "m", 0.01, 1.0, "total stroke L, piston centred at x_p = 0 (eq. 23 L, L_0 = L/2)"),
+        _k("cylinder.V_g1", "m^3", 1e-7, 1e-2, "pipe volume on the rodless side (eq. 23 V_g1)"),
+        _k("cylinder.V_g2", "m^3", 1e-7, 1e-2, "pipe volume on the rod side (eq. 23 V_g2)"),
+        _k("cylinder.C_im", _M3SPA, 0.0, 1e-10, "internal cross-piston leakage (eqs. 21-22 C_im)"),
+        _k("cylinder.p_relief", "Pa", 1e5, 6e7, "relief setting, each chamber to return"),
+        _k("cylinder.K_relief", _M3SPA, 1e-13, 1e-8, "relief flow per pascal above the setting"),
+        # mechanics (eq. 24)
+        _k("mass.m_t", "kg", 0.1, 1e4, "mass on the PCDS piston incl. the mass block (eq. 24 m_t)"),
+        _k("mass.K", "N/m", 1e3, 1e10, "stiffness of the link PCDS piston - loading piston (eq. 24 K)"),
+        _k("mass.B_p", "N*s/m", 0.0, 1e6, "damping of that link (eq. 24 B_p)"),
+        _k("mass.B_c", "N*s/m", 0.0, 1e5, "viscous friction of the PCDS piston"),
+        _k("mass.F_f", "N", 0.0, 1e4, "Coulomb friction of the PCDS piston (eq. 24 F_f)"),
+        _k("mass.v_f", "m/s", 1e-5, 0.1, "velocity scale of the smoothed Coulomb friction"),
+        _k("endstop.k", "N/m", 1e5, 1e10, "end stop contact stiffness"),
+        _k("endstop.c", "N*s/m", 0.0, 1e7, "end stop contact damping"),
+        # pressurized tank (eq. 16) and check valves (eqs. 11-15)
+        _k("tank.p_set", "Pa", 0.0, 5e6, "tank pressure held by the filling pump; gas charge at V_gas0 (eq. 16 P_gp)"),
+        _k("tank.V_gas0", "m^3", 1e-6, 0.1, "gas volume at p_set (eq. 16 V_gv)"),
+        _k("tank.kappa", "", 1.0, 1.4, "polytropic index of the gas (eq. 16 k)"),
+        _k("tank.K_fill", _M3SPA, 0.0, 1e-6, "filling pump regulator gain"),
+        _k("tank.Q_fill_max", "m^3/s", 0.0, 1e-2, "filling pump capacity"),
+        _k("check_valve.K_cv", "m^3/(s*Pa^0.5)", 0.0, 1e-4, "check valve flow coefficient (eqs. 14-15 K_cp)"),
+        _k("check_valve.p_crack", "Pa", 0.0, 5e5, "check valve cracking pressure"),
+        _k("check_valve.p_cr", "Pa", 1e2, 1e6, "laminar transition pressure of the check valve"),
+        # bypass servo valves (eqs. 17-20)
+        _k("valve.omega", "rad/s", 10.0, 1e4, "servo valve natural frequency (eq. 17 omega)"),
+        _k("valve.zeta", "", 0.05, 2.0, "servo valve damping ratio (eq. 17 zeta)"),
+        _k("valve.x_max", "m", 1e-5, 1e-2, "spool stroke; full command = full stroke (eq. 17 K_a K_xv)"),
+        _k("valve.Cd", "", 0.3, 1.0, "orifice discharge coefficient (eq. 20 C_d)"),
+        _k("valve.W", "m", 1e-5, 0.1, "area gradient of the metering edge (eq. 20 W)"),
+        _k("valve.p_s", "Pa", 1e5, 4e7, "valve supply pressure (eqs. 18-19 p_s)"),
+        _k("valve.p_0", "Pa", -1e5, 1e6, "return pressure (eqs. 18-19 p_0)"),
+        _k("valve.p_cr", "Pa", 1e2, 1e6, "laminar transition pressure of the spool orifices"),
+        # loading rig (Fig. 16; not written out in the paper)
+        _k("loading.m_L", "kg", 0.1, 1e3, "moving mass of the loading piston and rod"),
+        _k("loading.B_c", "N*s/m", 0.0, 1e5, "viscous friction of the loading piston"),
+        _k("loading.F_f", "N", 0.0, 1e4, "Coulomb friction of the loading piston"),
+        _k("loading.V_dead", "m^3", 1e-7, 1e-2, "dead volume per loading chamber"),
+        _k("loading.C_im", _M3SPA, 0.0, 1e-10, "cross-piston leakage of the loading cylinder"),
+        _k("loading.p_s", "Pa", 1e5, 4e7, "loading rig supply pressure"),
+        _k("loading.p_relief", "Pa", 1e5, 6e7, "loading chamber relief setting"),
+        _k("loading.omega", "rad/s", 10.0, 1e4, "loading servo valve natural frequency"),
+        _k("loading.zeta", "", 0.05, 2.0, "loading servo valve damping ratio"),
+        _k("loading.x_max", "m", 1e-5, 1e-2, "loading spool stroke"),
+        _k("loading.W", "m", 1e-5, 0.5, "loading valve area gradient"),
+        _k("loading.Kp", "V/m", 0.0, 1e6, "rig position loop proportional gain"),
+        _k("loading.Ki", "V/(m*s)", 0.0, 1e8, "rig position loop integral gain"),
+        _k("loading.Kff", "V/(m/s)", 0.0, 1e4, "rig position loop velocity feedforward"),
+        # sensors (eq. 25) and ADC
+        _k("sensors.p_gain", "mV/Pa", 1e-6, 1.0, "chamber pressure sensor gain (eq. 25 K_ps)"),
+        _k("sensors.p_offset", "mV", -1e4, 1e4, "chamber pressure sensor offset"),
+        _k("sensors.p_noise", "mV", 0.0, 1e3, "chamber pressure sensor noise, 1 sigma"),
+        _k("sensors.ptank_gain", "mV/Pa", 1e-6, 1.0, "tank pressure sensor gain"),
+        _k("sensors.ptank_offset", "mV", -1e4, 1e4, "tank pressure sensor offset"),
+        _k("sensors.ptank_noise", "mV", 0.0, 1e3, "tank pressure sensor noise, 1 sigma"),
+        _k("sensors.xL_gain", "mV/m", 1.0, 1e7, "loading position sensor gain"),
+        _k("sensors.xL_offset", "mV", -1e4, 1e4, "loading position sensor output at x_L = 0"),
+        _k("sensors.xL_noise", "mV", 0.0, 1e3, "loading position sensor noise, 1 sigma"),
+        _k("sensors.adc_bits", "", 1, 24, "ADC resolution in bits", int),
+        _k("sensors.adc_min", "mV", -1e4, 1e4, "ADC input range low end"),
+        _k("sensors.adc_max", "mV", -1e4, 2e4, "ADC input range high end"),
+    ),
+)
+
+
+class _Group:
+    """Read-only attribute view of one TOML table, e.g. ``params.motor.Kt``."""
+
+    __slots__ = ("_prefix", "_values")
+
+    def __init__(self, prefix: str, values: Mapping[str, Any]):
+        object.__setattr__(self, "_prefix", prefix)
+        object.__setattr__(self, "_values", values)
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self._values[f"{self._prefix}.{name}"]
+        except KeyError:
+            raise AttributeError(f"no plant parameter {self._prefix}.{name}") from None
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("plant parameters are read-only; use PlantParams.replace()")
+
+    def __repr__(self) -> str:
+        n = len(self._prefix) + 1
+        inner = ", ".join(f"{k[n:]}={v!r}" for k, v in self._values.items() if k.startswith(self._prefix + "."))
+        return f"{self._prefix}({inner})"
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Validated plant parameters (SI units).
+
+    Access by table and key (``params.pump.D_p``), by dotted name
+    (``params["pump.D_p"]``), or all at once (:meth:`as_dict`).  ``sources``
+    maps each dotted name to the reason given in the file it came from.
+    """
+
+    values: Mapping[str, Any]
+    sources: Mapping[str, str] = field(default_factory=dict)
+    origin: str = str(DEFAULT_PARAMS_PATH)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
+        object.__setattr__(self, "sources", MappingProxyType(dict(self.sources)))
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        prefix = name + "."
+        if any(k.startswith(prefix) for k in self.values):
+            return _Group(name, self.values)
+        raise AttributeError(f"no plant parameter table {name!r}")
+
+    def __getitem__(self, dotted: str) -> Any:
+        return self.values[dotted]
+
+    def as_dict(self) -> dict[str, Any]:
+        """Flat ``{dotted_name: value}`` copy."""
+        return dict(self.values)
+
+    def replace(self, overrides: Mapping[str, Any]) -> "PlantParams":
+        """A new, re-validated parameter set with ``overrides`` applied."""
+        values = self.as_dict()
+        values.update(PLANT_SCHEMA.validate(overrides, "overrides", partial=True))
+        _cross_check(values, "overrides")
+        sources = dict(self.sources)
+        sources.update({k: "override" for k in overrides})
+        return PlantParams(values, sources, self.origin)
+
+
+def _sources_of(flat: Mapping[str, Any]) -> dict[str, str]:
+    return {k: v.get("source", "") for k, v in flat.items() if isinstance(v, Mapping)}
+
+
+def load_plant_params(
+    path: str | os.PathLike | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    environ: Mapping[str, str] | None = None,
+) -> PlantParams:
+    """Load plant parameters: shipped defaults, then ``path``, environment, ``overrides``.
+
+    ``path=None`` uses only the shipped ``default_params.toml``.  A user file may
+    set any subset of keys.  Raises ConfigError (naming file, key, allowed range)
+    on unknown keys, wrong units, out-of-range values or failed cross-checks.
+    """
+    raw_default = read_toml_flat(DEFAULT_PARAMS_PATH)
+    values = PLANT_SCHEMA.validate(raw_default, str(DEFAULT_PARAMS_PATH))
+    missing = [k for k, v in values.items() if v is None]
+    if missing:
+        raise ConfigError(f"{DEFAULT_PARAMS_PATH}: keys missing from the default file: {', '.join(missing)}")
+    sources = _sources_of(raw_default)
+    where = str(DEFAULT_PARAMS_PATH)
+    if path is not None:
+        raw = read_toml_flat(path)
+        values.update(PLANT_SCHEMA.validate(raw, str(path), partial=True))
+        sources.update({k: (v.get("source", "") if isinstance(v, Mapping) else f"set in {path}") for k, v in raw.items()})
+        where = str(path)
+    env = PLANT_SCHEMA.from_env(environ)
+    values.update(env)
+    sources.update({k: "environment" for k in env})
+    if overrides:
+        values.update(PLANT_SCHEMA.validate(overrides, "overrides", partial=True))
+        sources.update({k: "override" for k in overrides})
+        where = f"{where} + overrides"
+    _cross_check(values, where)
+    return PlantParams(values, sources, where)
+
+
+def _cross_check(v: Mapping[str, Any], where: str) -> None:
+    """Relations between keys that single-key ranges cannot express."""
+
+    def fail(key: str, msg: str) -> None:
+        raise ConfigError(f"{where}: key {key!r} = {v[key]!r} is not allowed; {msg}")
+
+    if not v["cylinder.A2"] < v["cylinder.A1"]:
+        fail("cylinder.A2", f"must be smaller than cylinder.A1 = {v['cylinder.A1']!r} m^2 (rod side is the annulus)")
+    if not v["cylinder.p_relief"] > v["tank.p_set"]:
+        fail("cylinder.p_relief", f"must be above tank.p_set = {v['tank.p_set']!r} Pa")
+    if not v["valve.p_s"] > v["tank.p_set"]:
+        fail("valve.p_s", f"must be above tank.p_set = {v['tank.p_set']!r} Pa")
+    if not v["valve.p_0"] < v["tank.p_set"]:
+        fail("valve.p_0", f"must be below tank.p_set = {v['tank.p_set']!r} Pa")
+    if not v["loading.p_relief"] > v["tank.p_set"]:
+        fail("loading.p_relief", f"must be above tank.p_set = {v['tank.p_set']!r} Pa")
+    if not v["loading.p_s"] > v["valve.p_0"]:
+        fail("loading.p_s", f"must be above valve.p_0 = {v['valve.p_0']!r} Pa")
+    p_floor_gauge = v["fluid.p_cav_abs"] - v["fluid.p_atm"]
+    if not v["valve.p_0"] > p_floor_gauge:
+        fail("valve.p_0", f"must be above the cavitation floor {p_floor_gauge:g} Pa gauge")
+    if not v["sensors.adc_max"] > v["sensors.adc_min"]:
+        fail("sensors.adc_max", f"must be above sensors.adc_min = {v['sensors.adc_min']!r} mV")
+    # the tank's gas must be able to hold p_set (absolute pressure > 0)
+    if not v["tank.p_set"] + v["fluid.p_atm"] > v["fluid.p_cav_abs"]:
+        fail("tank.p_set", "must be above the cavitation floor")
+
+
+def parameter_table_markdown(params: PlantParams | None = None) -> str:
+    """The parameter table (key, value, unit, range, source) as Markdown, for docs/model.md."""
+    params = load_plant_params() if params is None else params
+    lines = ["| key | value | unit | allowed | source / reason |", "|---|---|---|---|---|"]
+    for key in PLANT_SCHEMA.keys:
+        lo = "" if key.min is None else f"{key.min:g}"
+        hi = "" if key.max is None else f"{key.max:g}"
+        lines.append(
+            f"| `{key.name}` | {params[key.name]:g} | {key.unit or '-'} | [{lo}, {hi}] | {params.sources.get(key.name, '')} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,90 @@
+"""Sensor emulation: true plant quantities to the values an ECU's inputs see.
+
+Analog channels (eq. 25 and its siblings): ``U = gain * q + offset + noise``,
+clipped to the ADC input range and quantised to the ADC step
+``(adc_max - adc_min) / 2**adc_bits``, reported in mV:
+
+* ``p1_mV``: rodless chamber pressure (sensor 16.1), gauge Pa in;
+* ``p2_mV``: rod chamber pressure (sensor 16.2);
+* ``ptank_mV``: pressurized tank pressure (sensor 16.3);
+* ``xL_mV``: loading-cylinder position as the rig measures it.
+
+The motor encoder reports speed in rpm from the count difference over one
+control period (quantised to ``60 / (counts_per_rev * T)`` rpm), no noise.
+
+Noise is Gaussian, drawn from a numpy Generator seeded by ``(seed, block)``, one
+block of ticks at a time: the value at tick k depends only on the seed and k, not
+on how often or whether readings were taken before.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from plant_emulator.params import PlantParams
+
+_BLOCK = 1024  # ticks of noise drawn at once
+_NOISY_CHANNELS = 4  # p1, p2, ptank, xL
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """One control period's sensor values as the ECU sees them."""
+
+    p1_mV: float
+    p2_mV: float
+    ptank_mV: float
+    xL_mV: float
+    motor_speed_rpm: float
+
+
+class Sensors:
+    """Gain, offset, noise, clipping and ADC quantisation of every measured quantity."""
+
+    def __init__(self, params: PlantParams, control_period_s: float, seed: int = 0):
+        s = params.sensors
+        self.gain = np.array([s.p_gain, s.p_gain, s.ptank_gain, s.xL_gain])
+        self.offset = np.array([s.p_offset, s.p_offset, s.ptank_offset, s.xL_offset])
+        self.noise = np.array([s.p_noise, s.p_noise, s.ptank_noise, s.xL_noise])
+        self.adc_min = float(s.adc_min)
+        self.adc_max = float(s.adc_max)
+        self.lsb = (self.adc_max - self.adc_min) / float(2**s.adc_bits)
+        self.counts_per_rev = int(params.encoder.counts_per_rev)
+        self.rpm_per_count = 60.0 / (self.counts_per_rev * control_period_s)
+        self.seed = int(seed)
+        self._block_index = -1
+        self._block = np.zeros((_BLOCK, _NOISY_CHANNELS))
+
+    def _noise_at(self, tick: int) -> np.ndarray:
+        b = tick // _BLOCK
+        if b != self._block_index:
+            rng = np.random.default_rng([self.seed, b])
+            self._block = rng.standard_normal((_BLOCK, _NOISY_CHANNELS)) * self.noise
+            self._block_index = b
+        return self._block[tick % _BLOCK]
+
+    def adc(self, mV: float) -> float:
+        """Clip to the ADC range and quantise to its step (mid-tread)."""
+        v = min(max(mV, self.adc_min), self.adc_max)
+        code = min(math.floor((v - self.adc_min) / self.lsb + 0.5), round((self.adc_max - self.adc_min) / self.lsb) - 1)
+        return self.adc_min + code * self.lsb
+
+    def encoder_count(self, angle_rad: float) -> int:
+        """Encoder count of the motor shaft at ``angle_rad``."""
+        return math.floor(angle_rad * self.counts_per_rev / (2.0 * math.pi))
+
+    def read(self, tick: int, p1_Pa: float, p2_Pa: float, ptank_Pa: float, xL_m: float, delta_counts: int) -> SensorReading:
+        """Sensor values at control tick ``tick`` from the true quantities."""
+        n = self._noise_at(tick)
+        g = self.gain
+        o = self.offset
+        return SensorReading(
+            p1_mV=self.adc(g[0] * p1_Pa + o[0] + n[0]),
+            p2_mV=self.adc(g[1] * p2_Pa + o[1] + n[1]),
+            ptank_mV=self.adc(g[2] * ptank_Pa + o[2] + n[2]),
+            xL_mV=self.adc(g[3] * xL_m + o[3] + n[3]),
+            motor_speed_rpm=delta_counts * self.rpm_per_count,
+        )
