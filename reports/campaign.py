@@ -1,0 +1,111 @@
+"""Loading a campaign results JSON and the run directories it names.
+
+Input format (written by the campaign runner)::
+
+    {"campaign": "paper",
+     "rows": [{"condition": "table2-1", "controller": "vl",
+               "max_force_error_N": ..., "mean_force_error_N": ...,
+               "max_reduction_pct": ..., "mean_reduction_pct": ...,
+               "paper_max_force_error_N": ... | null, ... ,
+               "threshold": {...} | null, "passed": true | false | null,
+               "run_dir": "relative/or/absolute"}, ...]}
+
+A relative ``run_dir`` is relative to the directory of the results file.  Each
+run directory holds ``result.json`` and ``recording.mcap``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hil.kernel.errors import ConfigError
+
+
+@dataclass
+class Row:
+    """One campaign row, with its run directory resolved and its result.json loaded."""
+
+    data: dict
+    run_dir: Path | None
+    result: dict | None = None
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def condition(self) -> str:
+        return str(self.data.get("condition", "?"))
+
+    @property
+    def controller(self) -> str:
+        return str(self.data.get("controller", "?"))
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """A row field, falling back to the run's result.json."""
+        v = self.data.get(key)
+        if v is None and self.result is not None:
+            v = self.result.get(key)
+        return default if v is None else v
+
+    @property
+    def mcap(self) -> Path | None:
+        if self.run_dir is None:
+            return None
+        p = self.run_dir / "recording.mcap"
+        return p if p.is_file() else None
+
+
+@dataclass
+class Campaign:
+    name: str
+    rows: list[Row]
+    source: Path | None = None
+
+    def conditions(self) -> list[str]:
+        """Conditions in first-seen order."""
+        return list(dict.fromkeys(r.condition for r in self.rows))
+
+    def row(self, condition: str, controller: str) -> Row | None:
+        return next((r for r in self.rows if r.condition == condition and r.controller == controller), None)
+
+
+def load_campaign(results: str | os.PathLike | dict, base_dir: str | os.PathLike | None = None) -> Campaign:
+    """Read a campaign results JSON (path or already-parsed dict) and its run directories."""
+    source = None
+    if isinstance(results, dict):
+        doc = results
+        base = Path(base_dir) if base_dir is not None else Path.cwd()
+    else:
+        source = Path(results)
+        try:
+            doc = json.loads(source.read_text())
+        except (OSError, ValueError) as err:
+            raise ConfigError(f"campaign results {str(source)!r} cannot be read: {err}") from err
+        base = Path(base_dir) if base_dir is not None else source.parent
+    if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list):
+        raise ConfigError(f"campaign results {str(source or '<dict>')!r}: expected an object with a 'rows' list")
+    rows = []
+    for i, raw in enumerate(doc["rows"]):
+        if not isinstance(raw, dict):
+            raise ConfigError(f"campaign results {str(source or '<dict>')!r}: rows[{i}] is not an object")
+        rd = raw.get("run_dir")
+        run_dir = None
+        if rd:
+            run_dir = Path(rd)
+            if not run_dir.is_absolute():
+                run_dir = (base / run_dir).resolve()
+        row = Row(data=raw, run_dir=run_dir)
+        if run_dir is not None:
+            rj = run_dir / "result.json"
+            try:
+                row.result = json.loads(rj.read_text())
+            except FileNotFoundError:
+                row.problems.append(f"no result.json in {run_dir}")
+            except (OSError, ValueError) as err:
+                row.problems.append(f"result.json unreadable: {err}")
+            if not (run_dir / "recording.mcap").is_file():
+                row.problems.append(f"no recording.mcap in {run_dir}")
+        rows.append(row)
+    return Campaign(name=str(doc.get("campaign", "campaign")), rows=rows, source=source)
