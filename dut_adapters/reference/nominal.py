@@ -31,44 +31,47 @@ _POS = 1e-300  # "strictly positive" lower bound
 
 KEYS = (
     # cylinder and fluid (eqs. 21-23)
-    Key("cylinder.A1", 1.2566e-3, "m^2", "rodless-side piston area", min=_POS),
-    Key("cylinder.A2", 7.658e-4, "m^2", "rod-side annulus area", min=_POS),
-    Key("cylinder.V1", 1.5e-4, "m^3", "chamber-1 volume at the operating point (incl. pipes, pump port)", min=_POS),
-    Key("cylinder.V2", 1.1e-4, "m^3", "chamber-2 volume at the operating point (incl. pipes, pump port)", min=_POS),
-    Key("cylinder.C_ce", 2e-13, "m^3/(s*Pa)", "cylinder cross-port leakage coefficient", min=0.0),
-    Key("fluid.beta_e", 1.0e9, "Pa", "effective bulk modulus", min=_POS),
+    Key("cylinder.A1", 4.909e-4, "m^2", "rodless-side piston area", min=_POS),
+    Key("cylinder.A2", 3.369e-4, "m^2", "rod-side annulus area", min=_POS),
+    Key("cylinder.V1", 4.9545e-5, "m^3", "chamber-1 volume at the operating point (incl. pipes, pump port)", min=_POS),
+    Key("cylinder.V2", 4.1845e-5, "m^3", "chamber-2 volume at the operating point (incl. pipes, pump port)", min=_POS),
+    Key("cylinder.C_ce", 1e-13, "m^3/(s*Pa)", "cylinder cross-port leakage coefficient", min=0.0),
+    Key("fluid.beta_e", 1.2e9, "Pa", "effective bulk modulus", min=_POS),
     # load (eq. 24)
     Key("load.m_t", 25.0, "kg", "total moving mass referred to the piston", min=_POS),
     Key("load.B_p", 2000.0, "N*s/m", "viscous damping of load and cylinder", min=0.0),
-    Key("load.K", 2e6, "N/m", "load stiffness (loading rig position servo)", min=_POS),
+    Key("load.K", 5e6, "N/m", "load stiffness (loading rig position servo)", min=_POS),
     # pump (eqs. 6-10)
-    Key("pump.D_p", 4.0e-6 / 6.283185307179586, "m^3/rad", "gear pump displacement", min=_POS),
-    Key("pump.C_ip", 5e-13, "m^3/(s*Pa)", "pump internal (cross-port) leakage coefficient", min=0.0),
+    Key("pump.D_p", 3.183e-7, "m^3/rad", "gear pump displacement", min=_POS),
+    Key("pump.C_ip", 1e-12, "m^3/(s*Pa)", "pump internal (cross-port) leakage coefficient", min=0.0),
     # valves (eqs. 17-20)
-    Key("valve.K_axv", 1e-4, "m/V", "spool stroke per command volt (K_a K_xv)", min=_POS),
-    Key("valve.omega_v", 2 * 3.141592653589793 * 150.0, "rad/s", "servo valve natural frequency", min=_POS),
+    Key("valve.K_axv", 5e-5, "m/V", "spool stroke per command volt (K_a K_xv)", min=_POS),
+    Key("valve.omega_v", 942.5, "rad/s", "servo valve natural frequency", min=_POS),
     Key("valve.zeta_v", 0.7, "", "servo valve damping ratio", min=_POS),
-    Key("valve.K_d", 2.0e-5, "m^2/(s*Pa^0.5)", "valve flow coefficient K_d = C_d W sqrt(2/rho)", min=_POS),
+    Key("valve.K_d", 7.397e-5, "m^2/(s*Pa^0.5)", "valve flow coefficient K_d = C_d W sqrt(2/rho)", min=_POS),
     Key("supply.p_s", 10e6, "Pa", "valve supply pressure", min=_POS),
     Key("supply.p_0", 0.0, "Pa", "valve return pressure", min=0.0),
     Key("tank.p_tank", 5e5, "Pa", "pressurized tank pressure (low-chamber set point)", min=0.0),
     # motor and drive (eqs. 1-5)
-    Key("motor.L", 2e-3, "H", "armature inductance", min=_POS),
-    Key("motor.R", 0.5, "ohm", "armature resistance", min=_POS),
-    Key("motor.J", 1e-3, "kg*m^2", "rotor + pump inertia", min=_POS),
-    Key("motor.B_m", 1e-3, "N*m*s/rad", "motor viscous friction", min=0.0),
+    Key("motor.L", 4e-3, "H", "armature inductance", min=_POS),
+    Key("motor.R", 1.2, "ohm", "armature resistance", min=_POS),
+    Key("motor.J", 1.2e-3, "kg*m^2", "rotor + pump inertia", min=_POS),
+    Key("motor.B_m", 2e-4, "N*m*s/rad", "motor viscous friction", min=0.0),
     Key("motor.K_c", 0.6, "V*s/rad", "back-EMF constant", min=_POS),
     Key("motor.K_t", 0.6, "N*m/A", "torque constant", min=_POS),
-    Key("motor.K_PI", 50.0, "V/A", "current-loop gain", min=_POS),
+    Key("motor.K_PI", 20.0, "V/A", "current-loop proportional gain", min=_POS),
+    Key("motor.K_II", 6000.0, "V/(A*s)", "current-loop integral gain (0: proportional loop as in eq. 5)", min=0.0),
     Key("motor.K_f", 1.0, "", "current feedback gain", min=_POS),
     Key("motor.K_V", 1.0, "A/V", "command volt to current reference", min=_POS),
     # operating point for the linear models (eqs. 26-27)
-    Key("op.p1", 2e6, "Pa", "chamber-1 operating pressure", min=0.0),
+    Key("op.p1", 2.5e6, "Pa", "chamber-1 operating pressure", min=0.0),
     Key("op.p2", 5e5, "Pa", "chamber-2 operating pressure", min=0.0),
     # sensor calibrations (eq. 25), as the ECU sees the ADC
-    Key("sensors.pressure_gain_mV_per_Pa", 2.5e-4, "mV/Pa", "pressure sensor gain", min=_POS),
-    Key("sensors.pressure_offset_mV", 500.0, "mV", "pressure sensor output at 0 Pa"),
-    Key("sensors.position_gain_mV_per_m", 4e4, "mV/m", "loading-cylinder position sensor gain", min=_POS),
+    Key("sensors.pressure_gain_mV_per_Pa", 4e-4, "mV/Pa", "pressure sensor gain", min=_POS),
+    Key("sensors.pressure_offset_mV", 0.0, "mV", "pressure sensor output at 0 Pa"),
+    Key("sensors.ptank_gain_mV_per_Pa", 1e-2, "mV/Pa", "tank pressure sensor gain", min=_POS),
+    Key("sensors.ptank_offset_mV", 0.0, "mV", "tank pressure sensor output at 0 Pa"),
+    Key("sensors.position_gain_mV_per_m", 1e5, "mV/m", "loading-cylinder position sensor gain", min=_POS),
     Key("sensors.position_offset_mV", 5000.0, "mV", "position sensor output at x_L = 0"),
     # controller: pump force loop (PID)
     Key("control.pump.kp", 2e-3, "V/N", "force-loop proportional gain", min=0.0),
@@ -126,7 +129,7 @@ class NominalParams:
             p_s=v["supply.p_s"], p_0=v["supply.p_0"],
             p1=v["op.p1"] if p1_Pa is None else p1_Pa, p2=v["op.p2"] if p2_Pa is None else p2_Pa,
             L=v["motor.L"], R=v["motor.R"], J=v["motor.J"], K_c=v["motor.K_c"], K_t=v["motor.K_t"],
-            K_PI=v["motor.K_PI"], K_f=v["motor.K_f"], K_V=v["motor.K_V"], B_m=v["motor.B_m"],
+            K_PI=v["motor.K_PI"], K_f=v["motor.K_f"], K_V=v["motor.K_V"], B_m=v["motor.B_m"], K_II=v["motor.K_II"],
             valve1_supplying=valve1_supplying, valve2_supplying=valve2_supplying,
         )
 
@@ -134,6 +137,10 @@ class NominalParams:
     def pressure_Pa(self, mV: float) -> float:
         """Pressure from a sensor voltage with the nominal calibration."""
         return (mV - self.values["sensors.pressure_offset_mV"]) / self.values["sensors.pressure_gain_mV_per_Pa"]
+
+    def tank_pressure_Pa(self, mV: float) -> float:
+        """Tank pressure from its sensor voltage with the nominal calibration."""
+        return (mV - self.values["sensors.ptank_offset_mV"]) / self.values["sensors.ptank_gain_mV_per_Pa"]
 
     def position_m(self, mV: float) -> float:
         """Loading-cylinder position from its sensor voltage with the nominal calibration."""

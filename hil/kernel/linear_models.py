@@ -39,6 +39,7 @@ This module is part of the harness kernel: it imports nothing from
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -73,6 +74,9 @@ __all__ = [
     "D2_poly",
     "D3_poly",
     "motor_den_poly",
+    "motor_num_poly",
+    "inv_motor_series",
+    "series_div",
     "pcds_state_space",
     "truncate",
 ]
@@ -88,7 +92,8 @@ class LinearParams:
     ``C_ce`` is the cylinder cross-port leakage (eqs. 21-22, the paper's C_im /
     C_ce), ``C_ip`` the lumped cross-port leakage of the pump loop (eqs. 53-54).
     ``B_m`` is the motor's viscous friction (eq. 4's B_p; renamed because eq. 24
-    uses B_p for the load damping).
+    uses B_p for the load damping).  ``K_II`` is the integral gain of the
+    drive's current loop (V/(A s)); 0 gives the paper's proportional loop K_PI.
     """
 
     A1: float
@@ -119,6 +124,7 @@ class LinearParams:
     K_f: float
     K_V: float
     B_m: float = 0.0
+    K_II: float = 0.0
     valve1_supplying: bool = True
     valve2_supplying: bool = True
 
@@ -134,11 +140,22 @@ def truncate(poly, order: int = 2) -> np.ndarray:
 
 
 def _tf(num, den) -> signal.TransferFunction:
+    """A TransferFunction holding exactly these coefficients (denominator made monic).
+
+    scipy's normalisation drops leading numerator coefficients below 1e-14 in
+    absolute value, which would destroy hydraulic polynomials (1e-19 and
+    smaller); the coefficients are therefore set after construction.
+    """
     num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
     den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
     if num.size == 0:
         num = np.zeros(1)
-    return signal.TransferFunction(num, den)
+    num, den = num / den[0], den / den[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", signal.BadCoefficients)
+        tf = signal.TransferFunction(num, den)
+    tf.num, tf.den = num, den
+    return tf
 
 
 def flow_gains(lp: LinearParams) -> tuple[float, float]:
@@ -154,23 +171,66 @@ def flow_gains(lp: LinearParams) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------- components
+def motor_num_poly(lp: LinearParams) -> np.ndarray:
+    """Numerator of w/U (eq. 5 re-derived): ``K_V K_t (K_PI s + K_II)``, or ``K_V K_t K_PI`` if K_II = 0."""
+    if lp.K_II == 0.0:
+        return np.array([lp.K_V * lp.K_t * lp.K_PI])
+    return lp.K_V * lp.K_t * np.array([lp.K_PI, lp.K_II])
+
+
 def motor_den_poly(lp: LinearParams) -> np.ndarray:
-    """Denominator of eq. 5 (re-derived): ``(J s + B_m)(L s + R + K_PI K_f) + K_c K_t``."""
-    return np.polyadd(np.polymul([lp.J, lp.B_m], [lp.L, lp.R + lp.K_PI * lp.K_f]), [lp.K_c * lp.K_t])
+    """Denominator of w/U (eq. 5 re-derived).
+
+    Proportional current loop (K_II = 0): ``(J s + B_m)(L s + R + K_PI K_f) + K_c K_t``.
+    PI current loop: ``s (J s + B_m)(L s + R) + (K_PI s + K_II) K_f (J s + B_m) + s K_c K_t``
+    (which reduces to ``s`` times the former for K_II = 0; the common ``s`` is cancelled).
+    """
+    jb = np.array([lp.J, lp.B_m])
+    if lp.K_II == 0.0:
+        return np.polyadd(np.polymul(jb, [lp.L, lp.R + lp.K_PI * lp.K_f]), [lp.K_c * lp.K_t])
+    d = np.polymul(np.polymul([1.0, 0.0], jb), [lp.L, lp.R])
+    d = np.polyadd(d, lp.K_f * np.polymul([lp.K_PI, lp.K_II], jb))
+    return np.polyadd(d, [lp.K_c * lp.K_t, 0.0])
 
 
 def motor_speed_tf(lp: LinearParams) -> signal.TransferFunction:
     """Motor speed per drive command voltage, w/U (rad/s per V), eq. 5 re-derived.
 
-    From eqs. 1-4 with a proportional current loop (Fig. 3): the drive turns the
-    command into a current reference ``K_V U``; the current loop applies the
-    armature voltage ``K_PI (K_V U - K_f i)``; ``L di/dt + R i = U_a - K_c w``
-    (1-2); ``J dw/dt + B_m w = K_t i`` (3-4, load torque neglected as in the
-    paper).  Hence ``w/U = K_V K_PI K_t / ((J s + B_m)(L s + R + K_PI K_f) + K_c K_t)``.
+    From eqs. 1-4 with the current loop of Fig. 3: the drive turns the command
+    into a current reference ``K_V U``; the current controller applies the
+    armature voltage ``(K_PI + K_II/s)(K_V U - K_f i)``;
+    ``L di/dt + R i = U_a - K_c w`` (1-2); ``J dw/dt + B_m w = K_t i`` (3-4, load
+    torque neglected as in the paper).  With ``K_II = 0``:
+    ``w/U = K_V K_PI K_t / ((J s + B_m)(L s + R + K_PI K_f) + K_c K_t)``.
     The printed eq. 5 (``L J^2 s^3 + R J^2 s^2 + J (K_c K_t + K_PI K_f) s``) is
     not dimensionally consistent (K_PI K_f is a resistance and adds to R).
     """
-    return _tf([lp.K_V * lp.K_PI * lp.K_t], motor_den_poly(lp))
+    return _tf(motor_num_poly(lp), motor_den_poly(lp))
+
+
+def inv_motor_series(lp: LinearParams, order: int = 2) -> np.ndarray:
+    """``U/w = 1/(w/U)`` as a power series in s up to ``s**order`` (highest power first).
+
+    For the proportional loop this is the (truncated) polynomial
+    ``motor_den / (K_V K_PI K_t)``; for a PI loop it is the Taylor expansion
+    about s = 0, which is the same "drop the terms above s^2" rule.
+    """
+    return series_div(motor_den_poly(lp), motor_num_poly(lp), order)
+
+
+def series_div(num, den, order: int) -> np.ndarray:
+    """Power series of ``num(s)/den(s)`` about s = 0 up to ``s**order`` (highest first); den(0) != 0."""
+    n = np.asarray(num, float)[::-1]
+    d = np.asarray(den, float)[::-1]
+    if d[0] == 0.0:
+        raise ValueError("series_div: den(0) must be non-zero")
+    c = np.zeros(order + 1)
+    for k in range(order + 1):
+        acc = n[k] if k < n.size else 0.0
+        for j in range(1, min(k, d.size - 1) + 1):
+            acc -= d[j] * c[k - j]
+        c[k] = acc / d[0]
+    return c[::-1]
 
 
 def valve_poly(lp: LinearParams) -> np.ndarray:
@@ -312,7 +372,7 @@ def G3f(lp: LinearParams) -> signal.TransferFunction:
 def G3v(lp: LinearParams) -> signal.TransferFunction:
     """Drive-voltage path, eq. 60 re-derived: ``D_p (A1 V2 + A2 V1)/beta_e Z(s) w/U(s)``."""
     k, _, _ = _hyd_area_volume(lp)
-    num = lp.D_p * k * lp.K_V * lp.K_PI * lp.K_t * Z_poly(lp)
+    num = np.polymul(lp.D_p * k * motor_num_poly(lp), Z_poly(lp))
     return _tf(num, motor_den_poly(lp))
 
 
@@ -330,7 +390,7 @@ def G3x(lp: LinearParams) -> signal.TransferFunction:
 def F_over_Ug(lp: LinearParams) -> signal.TransferFunction:
     """F/U = G3v G3f, eq. 58 (N/V)."""
     k, _, _ = _hyd_area_volume(lp)
-    num = lp.D_p * k * lp.K_V * lp.K_PI * lp.K_t * Z_poly(lp)
+    num = np.polymul(lp.D_p * k * motor_num_poly(lp), Z_poly(lp))
     return _tf(num, np.polymul(motor_den_poly(lp), D3_poly(lp)))
 
 
@@ -343,7 +403,8 @@ def F_over_XL(lp: LinearParams) -> signal.TransferFunction:
 def pcds_state_space(lp: LinearParams, *, loop: str = "full", pump_torque: bool = False) -> signal.StateSpace:
     """Linearised component equations as a state-space model (for checking the formulas).
 
-    States ``[i, w, xv1, vv1, xv2, vv2, p1, p2, y, ydot]`` with ``y = x_p - x_L``.
+    States ``[i, w, xv1, vv1, xv2, vv2, p1, p2, y, ydot, q]`` with ``y = x_p - x_L``
+    and ``q`` the current controller's integral of ``K_V U - K_f i``.
     Inputs ``[U_drive, U1, U2, x_L, xdot_L]`` (``xdot_L`` is an input so that the
     model stays proper; drive it with ``s X_L``).  Outputs ``[p1, p2, F, w]``.
 
@@ -358,14 +419,17 @@ def pcds_state_space(lp: LinearParams, *, loop: str = "full", pump_torque: bool 
     """
     K1, K2 = flow_gains(lp)
     b = lp.beta_e
-    n = 10
-    I, W, XV1, VV1, XV2, VV2, P1, P2, Y, YD = range(n)
+    n = 11
+    I, W, XV1, VV1, XV2, VV2, P1, P2, Y, YD, Q = range(n)
     A = np.zeros((n, n))
     B = np.zeros((n, 6))  # 6th column: the other chamber's pressure as input (valve loops)
     Rp = lp.R + lp.K_PI * lp.K_f
     A[I, I] = -Rp / lp.L
     A[I, W] = -lp.K_c / lp.L
     B[I, 0] = lp.K_PI * lp.K_V / lp.L
+    A[I, Q] = lp.K_II / lp.L
+    A[Q, I] = -lp.K_f
+    B[Q, 0] = lp.K_V
     A[W, I] = lp.K_t / lp.J
     A[W, W] = -lp.B_m / lp.J
     if pump_torque:

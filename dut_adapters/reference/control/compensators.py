@@ -59,20 +59,20 @@ def G_pc2(lp: LinearParams):
 
 
 def _pump_gain(lp: LinearParams) -> float:
-    """``K_V K_PI K_t D_p (A1 V2 + A2 V1)/beta_e``: the constant of G3v without Z and the motor poles."""
-    return lp.K_V * lp.K_PI * lp.K_t * lp.D_p * (lp.A1 * lp.V2 + lp.A2 * lp.V1) / lp.beta_e
+    """``D_p (A1 V2 + A2 V1)/beta_e``: the hydraulic constant of G3v (eq. 60) without Z and the motor."""
+    return lp.D_p * (lp.A1 * lp.V2 + lp.A2 * lp.V1) / lp.beta_e
 
 
 def G_xc3(lp: LinearParams):
     """Pump-loop position load compensation, eqs. 62-63: ``trunc2(G3x/G3v)``.
 
-    G3x/G3v = [(A1^2 V2 + A2^2 V1)/beta s + C_ip (A1-A2)^2] * motor_den(s) / pump_gain,
-    Z cancels; motor_den from the re-derived eq. 5.  Dropping s^3 leaves
+    G3x/G3v = [(A1^2 V2 + A2^2 V1)/beta s + C_ip (A1-A2)^2] * (U/w)(s) / (D_p (A1 V2 + A2 V1)/beta),
+    Z cancels; U/w is the inverse of the re-derived eq. 5, expanded to s^2.  Dropping s^3 leaves
     the s^2, s and constant terms (the printed eq. 63 lost the s^1 term and
     carries eq. 5's J^2).
     """
     _, a1, a0 = lm._hyd_area_volume(lp)
-    return truncate(np.polymul([a1, a0], lm.motor_den_poly(lp))) / _pump_gain(lp), np.array([1.0])
+    return truncate(np.polymul([a1, a0], lm.inv_motor_series(lp))) / _pump_gain(lp), np.array([1.0])
 
 
 def G_ff1(lp: LinearParams):
@@ -90,9 +90,9 @@ def G_ff2(lp: LinearParams):
 def G_ff3(lp: LinearParams):
     """Pump-loop tracking compensation, eq. 67 (printed as 1/(G1p G1p)): 1/(G3v G3f) truncated.
 
-    ``trunc2(D3(s) motor_den(s)) / (pump_gain Z(s))``.
+    ``trunc2(D3(s) (U/w)(s)) / (D_p (A1 V2 + A2 V1)/beta Z(s))``.
     """
-    return truncate(np.polymul(lm.D3_poly(lp), lm.motor_den_poly(lp))), _pump_gain(lp) * lm.Z_poly(lp)
+    return truncate(np.polymul(lm.D3_poly(lp), lm.inv_motor_series(lp))), _pump_gain(lp) * lm.Z_poly(lp)
 
 
 def compensator_tf(name: str, lp: LinearParams):

@@ -10,8 +10,8 @@ sampled, noisy signal exactly, so each compensator is realised as
 (a 2nd-order low pass, Butterworth for ``zeta_f = 1/sqrt(2)``): ``N(s) F(s)``
 is a state-variable filter that outputs the filtered signal and its filtered
 first and second derivatives, weighted by N's coefficients.  The product is
-proper and is discretised with the bilinear (Tustin) rule, prewarped at
-``w_f``, into a state-space recursion.  Below ``w_f`` the realisation follows
+proper and is discretised with the bilinear (Tustin) rule (not prewarped, so
+that the low-frequency derivative gains stay exact) into a state-space recursion.  Below ``w_f`` the realisation follows
 ``G(s)``; ``tests/test_control_compensators.py`` checks the frequency response.
 """
 
@@ -50,10 +50,9 @@ class FilteredLTI:
         self.zeta = float(zeta)
         lead = self.den_c[0]
         A, B, C, D = signal.tf2ss(self.num_c / lead, self.den_c / lead)
-        w = 2.0 * math.pi * f_hz
-        # Tustin prewarped at w_f: the bilinear rule with the stretched step T
-        T = 2.0 * math.tan(w * self.dt / 2.0) / w
-        Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), T, method="bilinear")
+        # plain Tustin (no prewarping: prewarping at w_f would scale every low-frequency
+        # derivative by dt/T', about -0.5 % per order of s at 40 Hz / 1 kHz)
+        Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), self.dt, method="bilinear")
         self.Ad, self.Bd = np.asarray(Ad, float), np.asarray(Bd, float).ravel()
         self.Cd, self.Dd = np.asarray(Cd, float).ravel(), float(np.asarray(Dd).ravel()[0])
         self.steady_start = steady_start

@@ -1,0 +1,143 @@
+"""Compensators (eqs. 36-40, 49-52, 62-63, 64-67): discrete realisation vs continuous transfer function."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dut_adapters.reference.control import make_controller, Measurements
+from dut_adapters.reference.control import compensators as comp
+from dut_adapters.reference.control.filters import FilteredLTI
+from dut_adapters.reference.nominal import load_nominal_params
+from hil.kernel import linear_models as lm
+
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return load_nominal_params()
+
+
+@pytest.fixture(scope="module")
+def blocks(nominal):
+    lp = nominal.linear()
+    fc = nominal["control.comp_filter_hz"]
+    return {n: FilteredLTI(*comp.compensator_tf(n, lp), DT, fc) for n in comp.COMPENSATORS}
+
+
+@pytest.mark.parametrize("name", comp.COMPENSATORS)
+def test_discrete_matches_continuous_below_filter_bandwidth(blocks, nominal, name):
+    b = blocks[name]
+    fc = nominal["control.comp_filter_hz"]
+    f = np.array([0.5, 2.0, 5.0, fc / 4])
+    hd = b.dfreqresp(f)
+    hc = b.cfreqresp(f, with_filter=True)
+    # prewarped Tustin: the realisation equals G F up to frequency warping, small below f_c
+    np.testing.assert_allclose(np.abs(hd) / np.abs(hc), 1.0, atol=0.01)
+    np.testing.assert_allclose(np.angle(hd / hc, deg=True), 0.0, atol=1.0)
+    # and G F follows the compensator G itself well below f_c (filter phase lag ~ 2 zeta f/f_c rad)
+    fl = np.array([0.5, 1.0, 2.0])
+    g = b.cfreqresp(fl, with_filter=False)
+    hdl = b.dfreqresp(fl)
+    np.testing.assert_allclose(np.abs(hdl) / np.abs(g), 1.0, atol=0.01)
+    np.testing.assert_allclose(np.angle(hdl / g, deg=True), 0.0, atol=6.0)
+
+
+@pytest.mark.parametrize("name", ["G_xc1", "G_xc3", "G_ff3", "G_pc2"])
+def test_time_domain_recursion_matches_frequency_response(blocks, name):
+    b = blocks[name]
+    f = 2.0
+    n = int(3.0 / DT)
+    t = np.arange(n) * DT
+    u = np.sin(2 * math.pi * f * t)
+    b.reset()
+    b.steady_start = False
+    y = np.array([b.update(x) for x in u])
+    b.reset()
+    b.steady_start = True
+    # fit the last two periods
+    sl = slice(n - int(2 / f / DT), n)
+    M = np.column_stack([np.sin(2 * math.pi * f * t[sl]), np.cos(2 * math.pi * f * t[sl])])
+    a, c = np.linalg.lstsq(M, y[sl], rcond=None)[0]
+    h = complex(a, c)
+    expected = b.dfreqresp([f])[0]
+    assert abs(h / expected) == pytest.approx(1.0, abs=2e-3)
+    assert abs(np.angle(h / expected, deg=True)) < 0.5
+
+
+def test_position_compensators_match_the_paper_form(nominal):
+    lp = nominal.linear()
+    K1, K2 = lm.flow_gains(lp)
+    num, den = comp.G_xc1(lp)
+    np.testing.assert_allclose(num, [2 * lp.zeta_v * lp.A1 / lp.omega_v / (lp.K_axv * K1), lp.A1 / (lp.K_axv * K1), 0.0])
+    num, den = comp.G_xc2(lp)
+    np.testing.assert_allclose(num, [2 * lp.zeta_v * lp.A2 / lp.omega_v / (lp.K_axv * K2), lp.A2 / (lp.K_axv * K2), 0.0])
+    # G_xc3 is, to s^2, the ratio G3x/G3v: check the full ratio's Taylor coefficients at s = 0
+    num, _ = comp.G_xc3(lp)
+    s = 1e-3j
+    ratio = np.polyval(lm.G3x_poly(lp), s) / (np.polyval(lm.G3v(lp).num, s) / np.polyval(lm.G3v(lp).den, s))
+    assert abs(np.polyval(num, s) / ratio - 1) < 1e-4
+
+
+@pytest.mark.parametrize("name", comp.COMPENSATORS)
+def test_ideal_compensators_cancel_their_disturbance_path(nominal, name):
+    # before truncation the compensator is the exact ratio; the truncated one must agree at low frequency
+    lp = nominal.linear()
+    num, den = comp.compensator_tf(name, lp)
+    f = np.array([0.05, 0.2])
+    s = 2j * math.pi * f
+    g = np.polyval(num, s) / np.polyval(den, s)
+    H = lambda tf: np.polyval(tf.num, s) / np.polyval(tf.den, s)  # noqa: E731
+    exact = {
+        "G_xc1": H(lm.G1x(lp)) / H(lm.G1v(lp)),
+        "G_pc1": H(lm.G1p(lp)) / H(lm.G1v(lp)),
+        "G_xc2": H(lm.G2x(lp)) / H(lm.G2v(lp)),
+        "G_pc2": H(lm.G2p(lp)) / H(lm.G2v(lp)),
+        "G_xc3": H(lm.G3x(lp)) / H(lm.G3v(lp)),
+        "G_ff1": 1 / H(lm.P1_over_Ug(lp)),
+        "G_ff2": 1 / H(lm.P2_over_Ug(lp)),
+        "G_ff3": 1 / H(lm.F_over_Ug(lp)),
+    }[name]
+    np.testing.assert_allclose(np.abs(g / exact), 1.0, atol=0.02)
+
+
+def test_compensators_are_zero_for_constant_zero_inputs(blocks):
+    for b in blocks.values():
+        b.reset()
+        assert all(b.update(0.0) == 0.0 for _ in range(100))
+
+
+def test_load_compensation_is_zero_without_disturbance(nominal):
+    zero = Measurements(t_s=0.0, force_ref_N=0.0, p1_Pa=0.0, p2_Pa=0.0, ptank_Pa=0.0, x_L_m=0.0, motor_speed_rad_s=0.0)
+    for name in ("vl", "pl", "vlpl"):
+        c = make_controller(name, nominal, DT)
+        for _ in range(50):
+            c.update(zero)
+        for f in c.features:
+            assert c.last[f] == 0.0
+
+
+def test_sign_error_flips_one_compensator(nominal):
+    good = make_controller("pl", nominal, DT)
+    bad = make_controller("pl", nominal, DT, sign_error="G_xc3")
+    for k in range(30):
+        mm = Measurements(t_s=k * DT, force_ref_N=0.0, p1_Pa=5e5, p2_Pa=5e5, ptank_Pa=5e5,
+                          x_L_m=0.008 * math.sin(2 * math.pi * k * DT), motor_speed_rad_s=0.0)
+        good.update(mm)
+        bad.update(mm)
+        assert bad.last["G_xc3"] == pytest.approx(-good.last["G_xc3"])
+    assert any(good.last["G_xc3"] != 0.0 for _ in [0])
+
+
+def test_steady_start_removes_offset_transient(nominal):
+    # the loading cylinder resting away from zero must not kick the position compensators
+    c = make_controller("vlpl", nominal, DT)
+    mm = Measurements(t_s=0.0, force_ref_N=0.0, p1_Pa=5e5, p2_Pa=5e5, ptank_Pa=5e5, x_L_m=0.01, motor_speed_rad_s=0.0)
+    c.update(mm)
+    lp = nominal.linear()
+    for name in ("G_xc1", "G_xc2", "G_xc3"):
+        num, den = comp.compensator_tf(name, lp)
+        assert c.last[name] == pytest.approx(num[-1] / den[-1] * 0.01, abs=1e-9)
