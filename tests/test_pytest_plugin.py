@@ -1,0 +1,113 @@
+"""The hil pytest plugin, exercised with pytester on inner test files."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+# Inner runs are in-process: pytester restores sys.modules after each, and
+# extension modules (numpy, rerun) cannot be loaded twice, so load them here first.
+import numpy  # noqa: F401
+import rerun  # noqa: F401
+
+import hil.kernel.recording  # noqa: F401
+import reports.rerun_view  # noqa: F401
+
+pytest_plugins = ["pytester"]
+
+INNER = '''
+import pytest
+from hil.kernel.recording import RunRecorder
+
+
+def _fake_run(run_dir):
+    with RunRecorder(run_dir / "recording.mcap", {"condition": "table1-1", "controller": "pid",
+                                                  "period_s": 1e-3}, ("force_N", "p1_Pa")) as rec:
+        for k in range(200):
+            rec.setpoint(k, k * 1e-3, 100.0, 0.0)
+            rec.truth(k, k * 1e-3, [90.0, 5e5])
+            rec.tick(k, k * 1000000, k * 1000000 + 10, 10, False)
+    return run_dir
+
+
+def test_fails_with_a_run(hil_record_run, tmp_path):
+    hil_record_run(_fake_run(tmp_path / "run-a"))
+    assert 1 == 2, "force error too large"
+
+
+def test_passes_with_a_run(hil_record_run, tmp_path):
+    hil_record_run(_fake_run(tmp_path / "run-b"))
+
+
+@pytest.mark.hil_campaign
+@pytest.mark.hil_realtime
+@pytest.mark.hil_socketcan
+def test_markers_are_registered():
+    pass
+'''
+
+
+def _rrds(pytester):
+    return sorted(p for p in pytester.path.rglob("recording.rrd"))
+
+
+def test_failing_test_gets_rrd_section_and_junit_property(pytester):
+    pytester.makepyfile(test_inner=INNER)
+    result = pytester.runpytest("--strict-markers", "--junitxml=junit.xml", "-p", "no:cacheprovider",
+                                f"--basetemp={pytester.path / 'bt'}")
+    result.assert_outcomes(passed=2, failed=1)
+    rrds = _rrds(pytester)
+    assert [p.parent.name for p in rrds] == ["run-a"]  # only the failing test's run
+    text = result.stdout.str()
+    assert "hil runs" in text
+    assert f"rerun {rrds[0]}" in text
+
+    cases = {c.get("name"): c for c in ET.parse(pytester.path / "junit.xml").getroot().iter("testcase")}
+    props = {p.get("name"): p.get("value")
+             for p in cases["test_fails_with_a_run"].iter("property")}
+    assert props["hil_run_dir"] == str(rrds[0].parent)
+    assert props["hil_rrd"] == str(rrds[0])
+    # failure text in the JUnit file carries the paths too
+    failure = cases["test_fails_with_a_run"].find("failure")
+    assert str(rrds[0]) in (failure.text or "")
+    passed_props = {p.get("name") for p in cases["test_passes_with_a_run"].iter("property")}
+    assert passed_props == {"hil_run_dir"}
+
+
+def test_hil_rrd_never_makes_none(pytester):
+    pytester.makepyfile(test_inner=INNER)
+    result = pytester.runpytest("--hil-rrd=never", "-p", "no:cacheprovider",
+                                f"--basetemp={pytester.path / 'bt'}")
+    result.assert_outcomes(passed=2, failed=1)
+    assert _rrds(pytester) == []
+    assert "run-a" in result.stdout.str()  # the run dir is still reported
+
+
+def test_hil_rrd_always_makes_every_one(pytester):
+    pytester.makepyfile(test_inner=INNER)
+    result = pytester.runpytest("--hil-rrd", "always", "-p", "no:cacheprovider",
+                                f"--basetemp={pytester.path / 'bt'}")
+    result.assert_outcomes(passed=2, failed=1)
+    assert [p.parent.name for p in _rrds(pytester)] == ["run-a", "run-b"]
+
+
+def test_bad_option_value_is_a_usage_error(pytester):
+    pytester.makepyfile(test_inner=INNER)
+    result = pytester.runpytest("--hil-rrd=sometimes")
+    assert result.ret == 4  # pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines(["*--hil-rrd*'sometimes'*is not one of failed, always, never*"])
+    result = pytester.runpytest("--hil-mode=fast")
+    assert result.ret == 4
+    result.stderr.fnmatch_lines(["*--hil-mode*'fast'*lockstep, realtime*"])
+
+
+def test_hil_run_fixture_reports_a_missing_runner_clearly(pytester):
+    pytester.makepyfile(test_inner='''
+import sys
+
+def test_uses_runner(hil_run, monkeypatch):
+    monkeypatch.setitem(sys.modules, "hil.orchestration.runner", None)  # runner not importable
+    hil_run("table1-1", controller="pid")
+''')
+    result = pytester.runpytest("-p", "no:cacheprovider")
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines(["*hil_run: cannot import hil.orchestration.runner*"])
