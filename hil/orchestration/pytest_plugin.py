@@ -171,11 +171,15 @@ def _section_text(item: pytest.Item, rrds: dict | None) -> str:
         lines.append(f"run dir: {run_dir}")
         entry = (rrds or {}).get(run_dir)
         if isinstance(entry, Path):
-            lines.append(f"  rerun:  {entry}")
-            lines.append(f"  open:   rerun {entry}")
+            lines.append(f"  rrd:     {entry}")
+            lines.append(f"  open it: rerun {entry}")
         elif entry is not None:
             lines.append(f"  {entry}")
     return "\n".join(lines)
+
+
+def _short_line(run_dir: Path, rrd: Any) -> str:
+    return f"{run_dir}" + (f"  ->  rerun {rrd}" if isinstance(rrd, Path) else "")
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -193,13 +197,16 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
     text = _section_text(item, rrds)
     report.sections.append(("hil runs", text))
     if failed:
+        # The failure text (terminal, JUnit <failure>) gets one line per run; the
+        # section above has the details.
+        short = "\n".join(_short_line(run_dir, (rrds or {}).get(run_dir)) for run_dir in runs)
         longrepr = report.longrepr
         if hasattr(longrepr, "addsection"):
-            longrepr.addsection("hil runs", text)
+            longrepr.addsection("hil run files", short)
         elif isinstance(longrepr, str):
-            report.longrepr = f"{longrepr}\n\nhil runs:\n{text}"
+            report.longrepr = f"{longrepr}\n\nhil run files:\n{short}"
         elif isinstance(longrepr, tuple) and len(longrepr) == 3:  # skip-style (path, lineno, msg)
-            report.longrepr = (longrepr[0], longrepr[1], f"{longrepr[2]}\nhil runs:\n{text}")
+            report.longrepr = (longrepr[0], longrepr[1], f"{longrepr[2]}\nhil run files:\n{short}")
     if report.when == "call" or failed:
         store = item.config.stash.get(_ALL, None)
         if store is not None:
