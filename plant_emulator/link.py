@@ -1,0 +1,257 @@
+"""The emulator's side of the bus: step frames out, commands and heartbeats in.
+
+:class:`PlantLink` sends the plant's frames (``PlantAnalog``, ``PlantMotion``,
+``ForceSetpoint`` of each step, ``PlantStatus``) and reads the DUT's
+(``DutCommand``, ``DutHeartbeat``).  It counts every frame per message in
+:class:`~hil.kernel.protocol.e2e.FrameStats` (sent, received, lost and
+repeated by rolling counter, stale, corrupt, malformed kinds), keeps the
+newest command that answers the step the plant is waiting on, and tracks the
+DUT's heartbeat state.  It knows nothing about the model or the clock mode.
+
+Which step a command answers: ``StepEcho`` is the step mod 1024, so a command
+answers the newest step ``s <= expected`` with ``s mod 1024 == StepEcho``.  A
+command answering ``expected`` is taken (the newest of several wins); one
+answering an older step is counted ``stale`` and ignored.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+from hil.kernel.bus import BusEndpoint
+from hil.kernel.protocol.codec import Protocol
+from hil.kernel.protocol.e2e import CounterMonitor, FrameStats
+
+__all__ = ["PlantLink", "PLANT_STATE", "STOP_REASON", "DUT_STATE", "TX_MESSAGES", "RX_MESSAGES"]
+
+TX_MESSAGES = ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus")
+RX_MESSAGES = ("DutCommand", "DutHeartbeat")
+
+
+def _choices(proto: Protocol, message: str, signal: str) -> dict[str, int]:
+    sig = proto.message(message).get_signal_by_name(signal)
+    return {str(name): int(value) for value, name in (sig.choices or {}).items()}
+
+
+# Filled from the DBC's VAL_ tables at import (the DBC is the single definition).
+PLANT_STATE: dict[str, int] = {}
+STOP_REASON: dict[str, int] = {}
+DUT_STATE: dict[str, int] = {}
+
+
+def _load_tables(proto: Protocol) -> None:
+    if not PLANT_STATE:
+        PLANT_STATE.update(_choices(proto, "PlantStatus", "State"))
+        STOP_REASON.update(_choices(proto, "PlantStatus", "Reason"))
+        DUT_STATE.update(_choices(proto, "DutHeartbeat", "State"))
+
+
+class PlantLink:
+    """Frames of one emulator run over one :class:`BusEndpoint`.
+
+    ``clock`` gives the nanosecond timestamps used for latency and for the
+    recording (``time.perf_counter_ns``).  ``recorder`` (optional) gets every
+    frame sent and received.  ``on_event(kind, detail)`` is called on DUT
+    heartbeat state changes.
+    """
+
+    def __init__(
+        self,
+        endpoint: BusEndpoint,
+        protocol: Protocol,
+        *,
+        clock: Callable[[], int] = time.perf_counter_ns,
+        recorder=None,
+        on_event: Callable[[str, dict], None] | None = None,
+        t0_ns: int = 0,
+    ) -> None:
+        _load_tables(protocol)
+        self.ep = endpoint
+        self.proto = protocol
+        self.clock = clock
+        self.t0_ns = t0_ns
+        self.recorder = recorder
+        self.on_event = on_event
+        self.tx = {name: FrameStats() for name in TX_MESSAGES}
+        self.rx = {name: FrameStats() for name in RX_MESSAGES}
+        self.rx_other = FrameStats()  # anything that is not a DUT message (unknown ids, malformed, foreign)
+        self._cmd_counter = CounterMonitor()
+        self._hb_counter = CounterMonitor()
+        self._status_counter = 0
+        self.tx_errors = 0
+        self.sensor_clipped = 0
+
+        # ids and codec pieces looked up once
+        self._id_cmd = protocol.frame_id("DutCommand")
+        self._id_hb = protocol.frame_id("DutHeartbeat")
+        self._ids = {name: protocol.frame_id(name) for name in TX_MESSAGES}
+        self._lim = {}
+        for name, sig in (("PlantAnalog", "P1Voltage"), ("PlantMotion", "LoadPosVoltage"),
+                          ("PlantMotion", "MotorSpeed"), ("ForceSetpoint", "ForceRef")):
+            s = protocol.message(name).get_signal_by_name(sig)
+            self._lim[sig] = (float(s.minimum), float(s.maximum))
+
+        # step bookkeeping, set by the loop
+        self.expected_step = -1  # the step whose answer the plant takes now
+        self.sent_ns: list | None = None  # per step: when its ForceSetpoint was sent (array from the loop)
+        # the newest answer to expected_step
+        self.answer_step = -1
+        self.answer_cmd = (0.0, 0.0, 0.0)
+        self.answer_ns = 0
+        self.answers_replaced = 0  # more than one command answered the same step
+
+        # DUT heartbeat
+        self.hb_state: int | None = None
+        self.hb_fault_code = 0
+        self.hb_last_ns: int | None = None
+        self.hb_uptime_ms = 0
+
+    # ------------------------------------------------------------------ send
+    def _send(self, name: str, signals: dict, counter: int) -> None:
+        msg = self.proto.can_message(name, signals, counter)
+        ok = self.ep.send(msg)
+        st = self.tx[name]
+        if ok:
+            st.sent += 1
+        else:
+            self.tx_errors += 1
+        rec = self.recorder
+        if rec is not None:
+            rec.frame(self.clock() - self.t0_ns, "tx", msg.arbitration_id, False, msg.dlc, msg.data, name,
+                      signals, "ok" if ok else "send_error")
+
+    def _clip(self, sig: str, value: float) -> float:
+        lo, hi = self._lim[sig]
+        if value < lo:
+            self.sensor_clipped += 1
+            return lo
+        if value > hi:
+            self.sensor_clipped += 1
+            return hi
+        if value != value:  # NaN sensor value: send the low rail, count it
+            self.sensor_clipped += 1
+            return lo
+        return value
+
+    def send_step(self, step: int, p1_mV: float, p2_mV: float, ptank_mV: float, xL_mV: float,
+                  motor_speed_rpm: float, force_ref_N: float) -> int:
+        """Send the three frames of ``step`` (ForceSetpoint last); returns its send time (ns)."""
+        c = step & 15
+        s16 = step & 0xFFFF
+        clip = self._clip
+        self._send("PlantAnalog", {"P1Voltage": clip("P1Voltage", p1_mV), "P2Voltage": clip("P1Voltage", p2_mV),
+                                   "TankVoltage": clip("P1Voltage", ptank_mV)}, c)
+        self._send("PlantMotion", {"LoadPosVoltage": clip("LoadPosVoltage", xL_mV),
+                                   "MotorSpeed": clip("MotorSpeed", motor_speed_rpm), "Step": s16}, c)
+        self.expected_step = step
+        self._send("ForceSetpoint", {"ForceRef": clip("ForceRef", force_ref_N), "Step": s16}, c)
+        return self.clock()
+
+    def send_status(self, state: str, step: int, reason: str = "none") -> None:
+        """Send one PlantStatus frame (its own rolling counter)."""
+        self._send("PlantStatus", {"State": PLANT_STATE[state], "Reason": STOP_REASON[reason],
+                                   "Step": step & 0xFFFFFFFF}, self._status_counter)
+        self._status_counter = (self._status_counter + 1) & 15
+
+    # --------------------------------------------------------------- receive
+    def drain(self) -> int:
+        """Handle every frame waiting now (non-blocking); returns how many."""
+        n = 0
+        recv = self.ep.recv
+        while True:
+            msg = recv(0.0)
+            if msg is None:
+                return n
+            self.handle(msg)
+            n += 1
+
+    def recv_one(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for one frame and handle it; False when none came."""
+        msg = self.ep.recv(timeout_s)
+        if msg is None:
+            return False
+        self.handle(msg)
+        return True
+
+    def handle(self, msg) -> None:
+        """Decode, count and act on one received frame."""
+        now = self.clock()
+        d = self.proto.decode(msg)
+        aid = msg.arbitration_id
+        name = d.name
+        status = d.status
+        if name in self.rx:
+            stats = self.rx[name]
+        else:
+            stats = self.rx_other
+        stats.count(status)
+        if status == "ok":
+            sig = d.signals
+            if aid == self._id_cmd:
+                gap = self._cmd_counter.check(d.counter)
+                if gap > 0:
+                    stats.lost += gap
+                elif gap < 0:
+                    stats.repeated += 1
+                self._on_command(sig, now, stats)
+            elif aid == self._id_hb:
+                gap = self._hb_counter.check(d.counter)
+                if gap > 0:
+                    stats.lost += gap
+                elif gap < 0:
+                    stats.repeated += 1
+                self._on_heartbeat(sig, now)
+        rec = self.recorder
+        if rec is not None:
+            rec.frame(now - self.t0_ns, "rx", aid, msg.is_extended_id, msg.dlc, msg.data, name, d.signals, status)
+
+    def _on_command(self, sig: dict, now: int, stats: FrameStats) -> None:
+        expected = self.expected_step
+        if expected < 0:
+            stats.stale += 1  # a command before any step was sent
+            return
+        answered = expected - ((expected - int(sig["StepEcho"])) % 1024)
+        if answered != expected:
+            stats.stale += 1
+            return
+        if self.answer_step == expected:
+            self.answers_replaced += 1
+        self.answer_step = expected
+        self.answer_cmd = (sig["DriveCmd"] * 1e-3, sig["Valve1Cmd"] * 1e-3, sig["Valve2Cmd"] * 1e-3)
+        self.answer_ns = now
+
+    def _on_heartbeat(self, sig: dict, now: int) -> None:
+        state = int(sig["State"])
+        fault = int(sig["FaultCode"])
+        self.hb_last_ns = now
+        self.hb_uptime_ms = int(sig["Uptime"])
+        if state != self.hb_state or fault != self.hb_fault_code:
+            old = self.hb_state
+            self.hb_state = state
+            self.hb_fault_code = fault
+            if self.on_event is not None:
+                names = {v: k for k, v in DUT_STATE.items()}
+                self.on_event("dut_state", {"from": names.get(old, old), "to": names.get(state, state),
+                                            "fault_code": fault, "uptime_ms": self.hb_uptime_ms})
+
+    # ----------------------------------------------------------------- stats
+    def frame_stats(self) -> dict:
+        """``{sent, received, ... totals, "by_message": {name: FrameStats dict}}``."""
+        total = FrameStats()
+        by_message = {}
+        for name, st in list(self.tx.items()) + list(self.rx.items()):
+            by_message[name] = st.as_dict()
+        other = self.rx_other.as_dict()
+        for st in list(self.tx.values()) + list(self.rx.values()) + [self.rx_other]:
+            for key, value in st.as_dict().items():
+                setattr(total, key, getattr(total, key) + value)
+        total.undecodable += self.ep.undecodable
+        total.own_echo += self.ep.own_echo
+        out = total.as_dict()
+        out["send_errors"] = self.ep.send_errors
+        out["sensor_values_clipped"] = self.sensor_clipped
+        out["commands_replaced"] = self.answers_replaced
+        out["by_message"] = by_message
+        out["other"] = other
+        return out
