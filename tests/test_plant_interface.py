@@ -1,0 +1,128 @@
+"""Plant interface: determinism, sensors as ADC voltages, encoder, faults, truth layout."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hil.kernel.errors import ConfigError
+from plant_emulator import model as m
+from plant_emulator.params import load_plant_params
+from plant_emulator.plant import TRUTH_NAMES, Plant
+from plant_emulator.sensors import SensorReading
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_plant_params()
+
+
+def _drive(plant, n=400, seed_inputs=3):
+    rng = np.random.default_rng(seed_inputs)
+    cmds = rng.uniform(-4.0, 4.0, size=(n, 3))
+    out = []
+    for k in range(n):
+        plant.step(cmds[k, 0], cmds[k, 1], cmds[k, 2], 0.008 * math.sin(2 * math.pi * k * 1e-3))
+        r = plant.sensor_voltages()
+        out.append(np.concatenate((plant.truth_vector(), [r.p1_mV, r.p2_mV, r.ptank_mV, r.xL_mV, r.motor_speed_rpm])))
+    return np.array(out)
+
+
+def test_same_inputs_and_seed_give_identical_runs_bit_for_bit(params):
+    a = _drive(Plant(params, seed=7))
+    b = _drive(Plant(params, seed=7))
+    assert np.array_equal(a, b)
+    plant = Plant(params, seed=7)
+    _drive(plant, n=50)
+    plant.reset()
+    assert np.array_equal(_drive(plant), a)  # reset restarts everything, noise included
+    c = _drive(Plant(params, seed=8))
+    n_true = len(TRUTH_NAMES)
+    assert np.array_equal(a[:, :n_true], c[:, :n_true])  # the seed only affects the sensor noise
+    assert not np.array_equal(a[:, n_true:], c[:, n_true:])
+
+
+def test_interface_shape(params):
+    plant = Plant(params)
+    assert plant.STATE_NAMES == m.STATE_NAMES and len(plant.state) == len(plant.STATE_NAMES)
+    assert all("_" in n for n in plant.STATE_NAMES)
+    truth = plant.truth()
+    assert tuple(truth) == Plant.TRUTH_NAMES
+    for key in ("force_N", "p1_Pa", "p2_Pa", "ptank_Pa", "load_position_m", "drive_cmd_V", "q_pump_displacement_m3_s"):
+        assert key in truth
+    assert plant.force_N == truth["force_N"]
+    plant.step(1.0, 0.0, 0.0, 0.0)
+    assert plant.t_s == pytest.approx(1e-3)
+    s = plant.state
+    s[:] = 0.0
+    assert plant.state[m.X_N1] != 0.0  # state is a copy
+    assert isinstance(plant.sensor_voltages(), SensorReading)
+
+
+def test_sensor_voltages_follow_gain_offset_and_adc(params):
+    quiet = params.replace({"sensors.p_noise": 0.0, "sensors.ptank_noise": 0.0, "sensors.xL_noise": 0.0})
+    plant = Plant(quiet)
+    plant.reset(x_L0_m=0.01)
+    r = plant.sensor_voltages()
+    t = plant.truth()
+    s = quiet.sensors
+    lsb = (s.adc_max - s.adc_min) / 2**s.adc_bits
+    assert r.p1_mV == pytest.approx(s.p_gain * t["p1_Pa"] + s.p_offset, abs=lsb / 2 + 1e-9)
+    assert r.ptank_mV == pytest.approx(s.ptank_gain * t["ptank_Pa"] + s.ptank_offset, abs=lsb / 2 + 1e-9)
+    assert r.xL_mV == pytest.approx(s.xL_gain * 0.01 + s.xL_offset, abs=lsb / 2 + 1e-9)
+    assert (r.p1_mV - s.adc_min) / lsb == pytest.approx(round((r.p1_mV - s.adc_min) / lsb), abs=1e-6)  # on the ADC grid
+    # range clipping: far outside the range reads the end of the range
+    assert plant._sensors.adc(1e9) == pytest.approx(s.adc_max - lsb)
+    assert plant._sensors.adc(-1e9) == s.adc_min
+
+
+def test_sensor_noise_is_seeded_and_has_the_set_sigma(params):
+    plant = Plant(params, seed=1)
+    vals = []
+    for _ in range(2000):
+        plant.step(0.0, 0.0, 0.0, 0.0)
+        a = plant.sensor_voltages()
+        assert plant.sensor_voltages() == a  # same tick, same reading
+        vals.append(a.xL_mV)
+    sigma = np.std(vals)
+    assert 0.6 * params.sensors.xL_noise < sigma < 1.6 * params.sensors.xL_noise + 2.5
+
+
+def test_encoder_speed_is_quantised_and_tracks_true_speed(params):
+    plant = Plant(params)
+    for _ in range(300):
+        plant.step(1.0, 0.0, -10.0, 0.0)  # valve 2 drains the rod side: the pump turns freely
+    r = plant.sensor_voltages()
+    true_rpm = plant.truth()["motor_speed_rpm"]
+    quantum = 60.0 / (params.encoder.counts_per_rev * 1e-3)
+    assert abs(true_rpm) > 50.0
+    assert r.motor_speed_rpm / quantum == pytest.approx(round(r.motor_speed_rpm / quantum), abs=1e-6)
+    assert r.motor_speed_rpm == pytest.approx(true_rpm, abs=0.02 * abs(true_rpm) + quantum)
+
+
+def test_valve_stuck_fault_freezes_spool_and_clears(params):
+    plant = Plant(params)
+    plant.set_actuator_fault(valve1_stuck_at=0.5)
+    for _ in range(50):
+        plant.step(0.0, -10.0, 0.0, 0.0)
+    assert plant.truth()["valve1_spool_m"] == 0.5 * params.valve.x_max
+    assert plant.truth()["q_valve1_supply_m3_s"] > 0.0
+    plant.set_actuator_fault()
+    for _ in range(50):
+        plant.step(0.0, -10.0, 0.0, 0.0)
+    assert plant.truth()["valve1_spool_m"] == pytest.approx(-params.valve.x_max, rel=1e-3)
+    with pytest.raises(ConfigError, match="valve2_stuck_at"):
+        plant.set_actuator_fault(valve2_stuck_at=2.0)
+    with pytest.raises(ConfigError, match="drive_torque_limit_Nm"):
+        plant.set_actuator_fault(drive_torque_limit_Nm=math.nan)
+
+
+def test_bad_construction_arguments(params):
+    with pytest.raises(ConfigError, match="control_period_s"):
+        Plant(params, control_period_s=0.0)
+    with pytest.raises(ConfigError, match="substeps"):
+        Plant(params, substeps=0)
+    with pytest.raises(ConfigError, match="x_L0_m"):
+        Plant(params).reset(x_L0_m=1.0)
