@@ -100,6 +100,7 @@ TOPICS = (
 _K_FRAME, _K_TICK, _K_TRUTH, _K_SENSORS, _K_SETPOINT, _K_COMMAND, _K_EVENT, _K_STOP = range(8)
 
 _METADATA_RECORD_NAME = "hil.run"
+_POLL_S = 0.01  # writer thread's polling period when the queue is empty, s
 
 
 # ---------------------------------------------------------------------------
@@ -522,19 +523,23 @@ class RunRecorder:
         summary = None
         processed = 0
         try:
+            get = q.get_nowait
             while True:
-                timeout = max(0.0, chunk_s - (time.monotonic() - last_flush_wall))
+                # Poll instead of blocking on the queue: a blocked reader is woken by every
+                # put(), which costs the caller a thread switch per call; polling every
+                # _POLL_S keeps put() a plain append and lets the writer work in bursts.
                 try:
-                    item = q.get(timeout=timeout)
+                    item = get()
                 except queue.Empty:
                     item = None
+                    time.sleep(min(_POLL_S, max(0.0, chunk_s - (time.monotonic() - last_flush_wall))))
                 if item is not None:
                     k = item[0]
                     if k == _K_STOP:
                         summary = item[1]
                         break
                     processed += 1
-                    if processed & 63 == 0:
+                    if processed & 15 == 0:
                         backlog = q.qsize()
                         if backlog > self._max_backlog:
                             self._max_backlog = backlog
