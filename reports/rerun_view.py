@@ -52,8 +52,8 @@ _TRUTH_PATTERNS: dict[str, Sequence[str]] = {
     "p2": (r"^p2_Pa$", r"^p_?2(_Pa)?$", r"^p2_bar$"),
     "p1_ref": (r"^p1_ref(_Pa)?$", r"^p1_ref_bar$"),
     "p2_ref": (r"^p2_ref(_Pa)?$", r"^p2_ref_bar$"),
-    "x_p": (r"^x_p(_m)?$", r"^xp(_m)?$", r"^x_piston(_m)?$", r"^x(_m)?$"),
-    "x_L": (r"^x_L(_m)?$", r"^xL(_m)?$", r"^x_load(_m)?$"),
+    "x_p": (r"^piston_position_m$", r"^x_p(_m)?$", r"^xp(_m)?$", r"^x_piston(_m)?$", r"^x(_m)?$"),
+    "x_L": (r"^load_position_m$", r"^x_L(_m)?$", r"^xL(_m)?$", r"^x_load(_m)?$"),
 }
 
 

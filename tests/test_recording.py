@@ -221,3 +221,20 @@ def test_bad_arguments_are_rejected_up_front(tmp_path):
         RunRecorder(tmp_path / "a.mcap", {}, ("x_m",), chunk_seconds=5.0)
     with pytest.raises(RecordingError, match="unique"):
         RunRecorder(tmp_path / "b.mcap", {}, ("x_m", "x_m"))
+
+
+def test_lockstep_backpressure_bounds_the_backlog(tmp_path):
+    """With max_backlog, a producer faster than the writer never gets more than that far ahead."""
+    path = tmp_path / "recording.mcap"
+    limit = 200
+    n = 3000
+    vals = [float(i) for i in range(60)]
+    with RunRecorder(path, {}, tuple(f"v{i}_m" for i in range(60)), max_backlog=limit) as rec:
+        for k in range(n):  # as fast as Python goes: faster than the writer
+            rec.tick(k, k * 1000, k * 1000, 0, False)
+            rec.truth(k, k * 1e-3, vals)
+            for _ in range(6):
+                rec.frame(k * 1000, "tx", 0x110, False, 8, bytes(8), None, None)
+    r = read_recording(path)
+    assert r.truth.n_rows == n and r.frames.n_rows == 6 * n
+    assert r.recorder_stats["max_queue_backlog"] <= limit + 8 + 16

@@ -304,6 +304,13 @@ class RunRecorder:
         Largest span of samples in one message of a column topic (at most
         ``chunk_seconds``).
 
+    max_backlog
+        Lockstep only: if set, :meth:`tick` waits while more than this many calls
+        are queued, so the writer can never fall further behind and the
+        crash-loss bound holds even when the writer is slower than the emulator
+        (about 10 queued calls per step: ``max_backlog=2000`` keeps the backlog
+        under ~0.2 s of data at 1 kHz).  Leave ``None`` (never wait) in realtime.
+
     All recording methods only enqueue: they are cheap, never block on I/O and
     never raise.  Arguments are captured by value for sequences (``values`` is
     copied); ``signals`` and ``detail`` dicts are captured by reference, so do
@@ -318,6 +325,7 @@ class RunRecorder:
         *,
         chunk_seconds: float = 0.25,
         batch_seconds: float = 0.05,
+        max_backlog: int | None = None,
     ) -> None:
         from mcap.writer import CompressionType, Writer
 
@@ -339,6 +347,8 @@ class RunRecorder:
         self._counts = {t: 0 for t in TOPICS}
         self._max_backlog = 0
         self._flushes = 0
+        self._max_backlog_wait = None if max_backlog is None else max(1, int(max_backlog))
+        self.backpressure_waits = 0
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -400,6 +410,11 @@ class RunRecorder:
         if self._closed:
             return
         self._put((_K_TICK, step, planned_ns, actual_ns, lateness_ns, overrun))
+        limit = self._max_backlog_wait
+        if limit is not None and self._q.qsize() > limit:
+            self.backpressure_waits += 1
+            while self._q.qsize() > limit // 2 and self._thread.is_alive():
+                time.sleep(0.0005)
 
     def truth(self, step: int, t_s: float, values: Sequence[float]) -> None:
         """Record the true plant values of one step, in the order of ``truth_names``."""
@@ -461,7 +476,7 @@ class RunRecorder:
     def stats(self) -> dict:
         """The recorder's own counts (messages per topic, flushes, dropped calls, largest backlog)."""
         return {"messages": dict(self._counts), "flushes": self._flushes, "dropped_calls": self.dropped,
-                "max_queue_backlog": self._max_backlog}
+                "max_queue_backlog": self._max_backlog, "backpressure_waits": self.backpressure_waits}
 
     # -- writer thread ------------------------------------------------------------
     def _add(self, topic: str, log_ns: int, pub_ns: int, data: bytes) -> None:
