@@ -150,6 +150,16 @@ def validate(spec: RunSpec) -> Condition:
         raise ConfigError(f"period_s {spec.period_s!r}: must be > 0")
     if spec.actuation_delay_steps < 0:
         raise ConfigError(f"actuation_delay_steps {spec.actuation_delay_steps!r}: must be >= 0")
+    # parameter files and overrides are checked here, before any process starts, with the
+    # same loaders the emulator and the reference DUT use (the orchestration sits on top of both)
+    if spec.plant_params is not None or spec.plant_overrides:
+        from plant_emulator.params import load_plant_params
+
+        load_plant_params(spec.plant_params, spec.plant_overrides)
+    if spec.dut_cmd is None and spec.dut_adapter == "process" and (spec.nominal_file or spec.nominal_overrides):
+        from dut_adapters.reference.nominal import load_nominal_params
+
+        load_nominal_params(spec.nominal_file, spec.nominal_overrides)
     return condition
 
 
@@ -481,7 +491,7 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
         emu_reason = _emulator_reason(emu) or emu_problem or "no reason given"
         reason_code = _reason_code(emu) or ("config_error" if emu_code == 2 else "emulator_failed")
         reason = f"{reason_code}: emulator {_status_text(emu_code)}: {emu_reason}"
-        if emu_code in (2, 4) or emu is None:
+        if emu is None or not emu.get("reason"):
             tail = _tail(emu_stderr_path)
             if tail:
                 reason += f"; its stderr: {tail}"
