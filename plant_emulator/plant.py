@@ -164,15 +164,15 @@ class Plant:
         self._tick += 1
         self._t = self._tick * self.control_period_s
         self._count_prev = self._count_now
-        self._count_now = self._sensors.encoder_count(self._x[m.X_TH])
+        self._count_now = self._sensors.encoder_count(float(self._x[m.X_TH]))
 
     # ------------------------------------------------------------------ outputs
     def sensor_voltages(self) -> SensorReading:
         """What the ECU reads this period (noise + ADC; the same value however often asked)."""
         if self._reading_tick != self._tick:
-            a = self._aux
+            p1, p2, pt = self._aux[m.A_P1 : m.A_PT + 1].tolist()
             self._reading = self._sensors.read(
-                self._tick, a[m.A_P1], a[m.A_P2], a[m.A_PT], self._x[m.X_XL], self._count_now - self._count_prev
+                self._tick, p1, p2, pt, float(self._x[m.X_XL]), self._count_now - self._count_prev
             )
             self._reading_tick = self._tick
         return self._reading  # type: ignore[return-value]

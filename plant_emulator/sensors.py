@@ -30,7 +30,7 @@ _BLOCK = 1024  # ticks of noise drawn at once
 _NOISY_CHANNELS = 4  # p1, p2, ptank, xL
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class SensorReading:
     """One control period's sensor values as the ECU sees them."""
 
@@ -46,30 +46,31 @@ class Sensors:
 
     def __init__(self, params: PlantParams, control_period_s: float, seed: int = 0):
         s = params.sensors
-        self.gain = np.array([s.p_gain, s.p_gain, s.ptank_gain, s.xL_gain])
-        self.offset = np.array([s.p_offset, s.p_offset, s.ptank_offset, s.xL_offset])
+        self.gain = (float(s.p_gain), float(s.p_gain), float(s.ptank_gain), float(s.xL_gain))
+        self.offset = (float(s.p_offset), float(s.p_offset), float(s.ptank_offset), float(s.xL_offset))
         self.noise = np.array([s.p_noise, s.p_noise, s.ptank_noise, s.xL_noise])
         self.adc_min = float(s.adc_min)
         self.adc_max = float(s.adc_max)
         self.lsb = (self.adc_max - self.adc_min) / float(2**s.adc_bits)
+        self._max_code = 2**s.adc_bits - 1
         self.counts_per_rev = int(params.encoder.counts_per_rev)
         self.rpm_per_count = 60.0 / (self.counts_per_rev * control_period_s)
         self.seed = int(seed)
         self._block_index = -1
-        self._block = np.zeros((_BLOCK, _NOISY_CHANNELS))
+        self._block: list[list[float]] = []
 
-    def _noise_at(self, tick: int) -> np.ndarray:
+    def _noise_at(self, tick: int) -> list[float]:
         b = tick // _BLOCK
         if b != self._block_index:
             rng = np.random.default_rng([self.seed, b])
-            self._block = rng.standard_normal((_BLOCK, _NOISY_CHANNELS)) * self.noise
+            self._block = (rng.standard_normal((_BLOCK, _NOISY_CHANNELS)) * self.noise).tolist()
             self._block_index = b
         return self._block[tick % _BLOCK]
 
     def adc(self, mV: float) -> float:
         """Clip to the ADC range and quantise to its step (mid-tread)."""
         v = min(max(mV, self.adc_min), self.adc_max)
-        code = min(math.floor((v - self.adc_min) / self.lsb + 0.5), round((self.adc_max - self.adc_min) / self.lsb) - 1)
+        code = min(math.floor((v - self.adc_min) / self.lsb + 0.5), self._max_code)
         return self.adc_min + code * self.lsb
 
     def encoder_count(self, angle_rad: float) -> int:
