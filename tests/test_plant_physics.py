@@ -33,7 +33,7 @@ def _run_model(x, u, p, seconds, dt=1e-4, n_per_call=10):
 
 
 def _blocked(plant):
-    """State, inputs and parameters of ``plant`` with the PCDS piston (and motor if asked) blocked."""
+    """State, inputs and parameters of ``plant`` with the PCDS piston blocked (a 1e12 kg piston)."""
     p = plant.param_vector
     p[m.P_MT] = 1e12
     return plant.state, plant.inputs, p
@@ -206,10 +206,10 @@ def test_valve_flow_continuous_in_spool_and_check_valve_at_cracking(params):
 
 
 def test_cavitation_floor_and_relief_ceiling(params):
-    p = load_plant_params().replace({"tank.p_set": 0.0, "valve.p_0": -5e4})
-    floor = p.fluid.p_cav_abs - p.fluid.p_atm
-    # an emptied chamber never drops below the cavitation floor
-    assert m.chamber_pressure(0.5e-5, 1e-5, p.fluid.beta_e, floor, p.fluid.p_cav_knee) >= floor
+    floor = params.fluid.p_cav_abs - params.fluid.p_atm
+    # a chamber holding half the oil of its volume sits at (not below) the cavitation floor
+    p_half = m.chamber_pressure(0.5e-5, 1e-5, params.fluid.beta_e, floor, params.fluid.p_cav_knee)
+    assert floor <= p_half < floor + 1.0
     plant = Plant(params)
     x, u, pv = _blocked(plant)
     u[m.U_IREF] = params.motor.i_max  # stall pressure K_t i_max / D_p is above the relief setting
