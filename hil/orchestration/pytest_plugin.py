@@ -125,7 +125,6 @@ def hil_run(request: pytest.FixtureRequest, hil_out: Path) -> Callable[..., Any]
     ``--hil-mode`` unless given), in a fresh directory under ``hil_out``, and
     remembers the run directory for the report.
     """
-    counter = iter(range(1, 1 << 30))
     item = request.node
 
     def run(condition: str, controller: str = "pid", **kwargs: Any) -> Any:
@@ -137,7 +136,7 @@ def hil_run(request: pytest.FixtureRequest, hil_out: Path) -> Callable[..., Any]
                         f"{err})", pytrace=False)
         kwargs.setdefault("mode", request.config.getoption("--hil-mode"))
         if "out_dir" not in kwargs:
-            kwargs["out_dir"] = hil_out / _slug(item.nodeid) / f"{next(counter):02d}-{condition}-{controller}"
+            kwargs["out_dir"] = hil_out / _slug(item.nodeid)  # the runner makes a fresh run dir in it
         spec = RunSpec(condition=condition, controller=controller, **kwargs)
         result = run_spec(spec)
         run_dir = getattr(result, "run_dir", None)
