@@ -230,7 +230,7 @@ def cell_from_result(condition: str, controller: str, run_result: Any, wall_s: f
         mean_force_error_N=_finite(res.get("mean_force_error_N")),
         rms_force_error_N=_finite(res.get("rms_force_error_N")),
         run_dir=Path(run_dir) if run_dir is not None else None,
-        simulated_s=sim, wall_s=float(_finite(res.get("wall_s")) or wall_s), result=res)
+        simulated_s=sim, wall_s=float(_finite((res.get("timing") or {}).get("run_wall_s")) or wall_s), result=res)
 
 
 def _paper(condition: str, controller: str) -> dict:

@@ -1,0 +1,74 @@
+"""Wall time of the whole paper campaign on this machine (a measurement, not a test).
+
+    python benchmarks/campaign_speed.py [--jobs N] [--mode lockstep|realtime] [--duration S]
+                                        [--conditions ID,...] [--controllers NAME,...] [--out DIR]
+
+Runs the campaign through :func:`hil.orchestration.campaign.run_paper_campaign`
+(every run a real emulator + reference DUT pair on udp_multicast; no HTML report,
+which is not what is being timed) and prints, last::
+
+    paper_campaign_wall_s: X
+    simulated_s: Y
+    runs: N
+    jobs: J
+    wall_per_simulated_s: X/Y
+
+``--compare-jobs 1,2`` runs the same campaign once per jobs value and prints
+each figure with a ``_jJ`` suffix, which is how the campaign's default of one
+run at a time was chosen on 2 cores (docs/campaigns.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from hil.kernel.conditions import PAPER_CONDITION_IDS
+from hil.orchestration.campaign import CONTROLLERS, run_paper_campaign
+
+
+def _csv(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def measure(out: Path, jobs: int, args: argparse.Namespace) -> tuple[float, float, int, int]:
+    t0 = time.monotonic()
+    res = run_paper_campaign(out, conditions=args.conditions, controllers=args.controllers, mode=args.mode,
+                             progress=not args.quiet, duration_s=args.duration, jobs=jobs, report=False,
+                             stream=sys.stderr)
+    wall = time.monotonic() - t0
+    failed = sum(1 for c in res.cells if not c.ok)
+    return wall, res.simulated_s, len(res.cells), failed
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--compare-jobs", type=_csv, default=None, metavar="J,J,...")
+    p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
+    p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--conditions", type=_csv, default=list(PAPER_CONDITION_IDS))
+    p.add_argument("--controllers", type=_csv, default=list(CONTROLLERS))
+    p.add_argument("--out", default=None, help="keep the runs here (default: a temporary directory)")
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+    jobs_list = [int(j) for j in args.compare_jobs] if args.compare_jobs else [args.jobs]
+    with tempfile.TemporaryDirectory(prefix="hil-campaign-speed-") as tmp:
+        base = Path(args.out) if args.out else Path(tmp)
+        for jobs in jobs_list:
+            wall, sim, n, failed = measure(base / f"jobs{jobs}", jobs, args)
+            sfx = f"_j{jobs}" if len(jobs_list) > 1 else ""
+            print(f"paper_campaign_wall_s{sfx}: {wall:.1f}")
+            print(f"simulated_s{sfx}: {sim:.1f}")
+            print(f"runs{sfx}: {n}")
+            print(f"failed_runs{sfx}: {failed}")
+            print(f"jobs{sfx}: {jobs}")
+            print(f"wall_per_simulated_s{sfx}: {wall / sim if sim else float('nan'):.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

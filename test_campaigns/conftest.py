@@ -1,0 +1,162 @@
+"""Campaign configuration: options, hypothesis profiles, the session's paper-campaign state.
+
+Options (group ``hil campaigns``; see docs/campaigns.md)
+    ``--campaign-duration S``   run length of every paper-campaign run (default:
+                                each condition's own, 4-6 s; env ``HIL_CAMPAIGN_DURATION_S``)
+    ``--campaign-cells=all|asserted``
+                                run every condition x controller cell (default) or
+                                only the baselines and the cells with a threshold
+    ``--campaign-table FILE``   where the session's ours-beside-paper JSON goes
+                                (default ``<hil-out>/paper_table.json``)
+    ``--fuzz-duration S``       run length of each fuzz run (default by profile:
+                                ci 2.5 s, nightly 4 s; env ``HIL_FUZZ_DURATION_S``)
+
+Hypothesis profiles ``ci`` (few examples, derandomized, no shrinking, deadline
+off) and ``nightly`` (many examples, random, shrinking); chosen by
+hypothesis' own ``--hypothesis-profile NAME`` or env ``HIL_HYPOTHESIS_PROFILE``
+(default ``ci``).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, Phase, settings
+
+_HERE = Path(__file__).resolve().parent
+if str(_HERE) not in sys.path:  # strategies.py beside this file, importable from the tests
+    sys.path.insert(0, str(_HERE))
+
+# -- hypothesis profiles ------------------------------------------------------------
+
+#: each fuzz example starts two processes and runs a few simulated seconds
+_SLOW_OK = [HealthCheck.too_slow, HealthCheck.data_too_large]
+settings.register_profile(
+    "ci", max_examples=3, deadline=None, derandomize=True, database=None,
+    phases=(Phase.explicit, Phase.reuse, Phase.generate), suppress_health_check=_SLOW_OK,
+    print_blob=True)
+settings.register_profile(
+    "nightly", max_examples=60, deadline=None, suppress_health_check=_SLOW_OK, print_blob=True)
+PROFILE_ENV = "HIL_HYPOTHESIS_PROFILE"
+FUZZ_DURATION_S = {"ci": 2.5, "nightly": 4.0}
+settings.load_profile(os.environ.get(PROFILE_ENV, "ci"))
+
+
+def active_profile() -> str:
+    """Name of the loaded hypothesis profile (``ci`` if it cannot be told)."""
+    return getattr(settings, "_current_profile", None) or os.environ.get(PROFILE_ENV, "ci")
+
+
+# -- options --------------------------------------------------------------------------
+
+def _positive(text: str) -> float:
+    import argparse
+
+    try:
+        v = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from err
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be > 0 s")
+    return v
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    group = parser.getgroup("hil campaigns", "PCDS HIL campaigns (test_campaigns/)")
+    group.addoption("--campaign-duration", type=_positive, default=None, metavar="S",
+                    help="run length of every paper-campaign run, s (default: the condition's own)")
+    group.addoption("--campaign-cells", choices=("all", "asserted"), default="all",
+                    help="paper campaign: every cell (default) or only baselines and asserted cells")
+    group.addoption("--campaign-table", default=None, metavar="FILE",
+                    help="write the session's ours-beside-paper table JSON here "
+                         "(default <hil-out>/paper_table.json)")
+    group.addoption("--fuzz-duration", type=_positive, default=None, metavar="S",
+                    help="run length of each fuzz run, s (default by hypothesis profile)")
+
+
+# -- the session's paper campaign -------------------------------------------------------
+
+_STATE = pytest.StashKey["CampaignSession"]()
+
+
+class CampaignSession:
+    """Runs of the paper campaign in this session: the PID baselines are run once and cached.
+
+    Rows for the final table are built from every cell run (any test), in the
+    order conditions then controllers of the paper.
+    """
+
+    def __init__(self, config: pytest.Config, out: Path) -> None:
+        from hil.orchestration.campaign import load_thresholds
+
+        self.config = config
+        self.out = out
+        self.mode = config.getoption("--hil-mode", "lockstep")
+        env = os.environ.get("HIL_CAMPAIGN_DURATION_S")
+        self.duration_s = config.getoption("--campaign-duration", None) or (float(env) if env else None)
+        self.thresholds = load_thresholds()
+        self.cells: dict[tuple[str, str], object] = {}
+
+    def run(self, condition: str, controller: str, **extra):
+        """Run (once per session) one cell of the paper campaign; returns its CellRun."""
+        from hil.orchestration.campaign import _run_one, make_cells
+
+        key = (condition, controller)
+        if key in self.cells and not extra:
+            return self.cells[key]
+        [spec] = [c for c in make_cells([condition], [controller], self.out, mode=self.mode,
+                                        duration_s=self.duration_s, baseline=self.thresholds.baseline, **extra)
+                  if c.controller == controller]
+        cell = _run_one(spec)
+        if not extra:
+            self.cells[key] = cell
+        return cell
+
+    def rows(self) -> list[dict]:
+        from hil.kernel.conditions import PAPER_CONDITION_IDS
+        from hil.orchestration.campaign import CONTROLLERS, build_rows
+
+        order_c = {c: i for i, c in enumerate(PAPER_CONDITION_IDS)}
+        order_k = {c: i for i, c in enumerate(CONTROLLERS)}
+        cells = sorted(self.cells.values(), key=lambda c: (order_c.get(c.condition, 99), c.condition,
+                                                            order_k.get(c.controller, 99)))
+        return build_rows(cells, self.thresholds)
+
+
+@pytest.fixture(scope="session")
+def campaign(request: pytest.FixtureRequest, hil_out: Path) -> CampaignSession:
+    """The session's :class:`CampaignSession` (runs under ``<hil-out>/paper``)."""
+    state = request.config.stash.get(_STATE, None)
+    if state is None:
+        state = CampaignSession(request.config, hil_out / "paper")
+        request.config.stash[_STATE] = state
+    return state
+
+
+@pytest.fixture(scope="session")
+def fuzz_duration_s(request: pytest.FixtureRequest) -> float:
+    """Run length of each fuzz run (option, env, else by hypothesis profile)."""
+    opt = request.config.getoption("--fuzz-duration", None)
+    env = os.environ.get("HIL_FUZZ_DURATION_S")
+    return float(opt or env or FUZZ_DURATION_S.get(active_profile(), 2.5))
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
+    """Print the campaign's ours-beside-paper table and write it as JSON."""
+    state = config.stash.get(_STATE, None)
+    if state is None or not state.cells:
+        return
+    from hil.orchestration.campaign import check_rows, format_table, write_paper_table
+
+    rows = state.rows()
+    opt = config.getoption("--campaign-table", None)
+    path = Path(opt) if opt else state.out.parent / "paper_table.json"
+    write_paper_table(path, rows, mode=state.mode, duration_s=state.duration_s, source="pytest test_campaigns")
+    terminalreporter.section("paper campaign: ours beside the paper")
+    for line in format_table(rows).splitlines():
+        terminalreporter.write_line(line)
+    terminalreporter.write_line(check_rows(rows).summary().splitlines()[0])
+    terminalreporter.write_line(f"table written to {path}")
