@@ -1,0 +1,131 @@
+"""Hypothesis fuzzing of plant parameters, conditions and seeds (real runs, lockstep).
+
+Properties, on every draw (limits from ``[fuzz]`` in thresholds.toml):
+
+* ``test_rig_invariants_hold``: any controller's run finishes ok; no frame is
+  lost or corrupt on either side (lockstep); both chamber pressures stay between
+  the cavitation floor and the relief setting (plus margins); the force error
+  stays bounded.
+* ``test_compensation_is_never_much_worse_than_pid``: on the same draw, a
+  compensated controller's max and mean force errors are at most
+  ``E_pid (1 + worse_rel) + worse_abs_N``.
+
+Each example makes its own run directories (no rig state in fixtures; only the
+session's output root is shared).  A passing example's directory is deleted
+(``HIL_KEEP_FUZZ_RUNS=1`` keeps it); a failing one's stays, and hypothesis
+prints, for the example it reports, the run directory and the ``hil run``
+command line that repeats it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from hypothesis import given, note
+
+import strategies as S
+from hil.orchestration.campaign import load_thresholds
+
+LIMITS = load_thresholds().fuzz
+_EXAMPLE = itertools.count(1)
+pytestmark = pytest.mark.hil_campaign
+
+
+def _example_dir(root: Path, test: str) -> Path:
+    d = root / "fuzz" / f"{test}-{os.getpid()}-{next(_EXAMPLE):04d}"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _run(example_dir: Path, draw: S.Draw, controller: str):
+    """One lockstep run of ``controller`` on the draw; notes how to repeat it."""
+    from hil.orchestration.runner import RunSpec, run
+
+    spec = RunSpec(condition=draw.condition, controller=controller, mode="lockstep",
+                   plant_overrides=dict(draw.plant) or None, seed=draw.seed, out_dir=example_dir / controller)
+    result = run(spec)
+    cond_file = result.run_dir / "condition.toml"
+    note(f"{controller}: run dir {result.run_dir}")
+    note(f"{controller}: re-run with: {draw.rerun_command(controller, str(cond_file))}")
+    return result
+
+
+def _emulator_json(result) -> dict:
+    path = result.run_dir / "emulator.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _lost_and_corrupt(frames: dict) -> dict[str, int]:
+    bad = {}
+    for side in ("plant", "dut"):
+        stats = frames.get(side) or {}
+        for k in ("lost", "corrupt", "repeated", "bad_length"):
+            if stats.get(k):
+                bad[f"{side}.{k}"] = stats[k]
+    return bad
+
+
+def check_invariants(result, controller: str) -> None:
+    """Assert the rig invariants on one run (see module docstring)."""
+    r = result.result
+    assert result.ok, f"{controller}: run failed: {result.reason}"
+    bad = _lost_and_corrupt(r.get("frames") or {})
+    assert not bad, f"{controller}: frames lost/corrupt in lockstep: {bad}"
+    emu = _emulator_json(result)
+    params = emu.get("plant_params") or {}
+    p_min, p_max = emu.get("pressure_min_Pa"), emu.get("pressure_max_Pa")
+    assert p_min is not None and p_max is not None, f"{controller}: no pressure range in emulator.json"
+    floor = params["fluid.p_cav_abs"] - params["fluid.p_atm"]
+    relief = params["cylinder.p_relief"]
+    assert p_min >= floor - LIMITS.floor_margin_Pa, (
+        f"{controller}: chamber pressure {p_min:.0f} Pa below the cavitation floor {floor:.0f} Pa")
+    assert p_max <= relief + LIMITS.relief_margin_Pa, (
+        f"{controller}: chamber pressure {p_max:.0f} Pa above relief {relief:.0f} Pa + {LIMITS.relief_margin_Pa:.0f}")
+    e_max = r.get("max_force_error_N")
+    assert e_max is not None and math.isfinite(e_max), f"{controller}: max force error {e_max!r}"
+    assert e_max <= LIMITS.force_error_bound_N, (
+        f"{controller}: max force error {e_max:.1f} N above the bound {LIMITS.force_error_bound_N:g} N")
+
+
+def _done(example_dir: Path) -> None:
+    if not os.environ.get("HIL_KEEP_FUZZ_RUNS"):
+        shutil.rmtree(example_dir, ignore_errors=True)
+
+
+@given(data=S.st.data(), plant=S.plant_overrides(), seed=S.seeds(), controller=S.any_controller())
+def test_rig_invariants_hold(data, plant, seed, controller, hil_out, fuzz_duration_s):
+    condition = data.draw(S.conditions(duration_s=fuzz_duration_s), label="condition")
+    draw = S.Draw(plant=plant, condition=condition, seed=seed)
+    note(f"plant: {S.describe(plant)}; condition: {condition.as_dict()}")
+    example = _example_dir(hil_out, "invariants")
+    check_invariants(_run(example, draw, controller), controller)
+    _done(example)
+
+
+@given(data=S.st.data(), plant=S.plant_overrides(), seed=S.seeds(), controller=S.compensated_controllers())
+def test_compensation_is_never_much_worse_than_pid(data, plant, seed, controller, hil_out, fuzz_duration_s):
+    condition = data.draw(S.conditions(duration_s=fuzz_duration_s), label="condition")
+    draw = S.Draw(plant=plant, condition=condition, seed=seed)
+    note(f"plant: {S.describe(plant)}; condition: {condition.as_dict()}")
+    example = _example_dir(hil_out, "vs-pid")
+    pid = _run(example, draw, "pid")
+    comp = _run(example, draw, controller)
+    assert pid.ok, f"pid: run failed: {pid.reason}"
+    assert comp.ok, f"{controller}: run failed: {comp.reason}"
+    for ix in ("max_force_error_N", "mean_force_error_N"):
+        e_pid, e_comp = pid.result.get(ix), comp.result.get(ix)
+        assert e_pid is not None and e_comp is not None, f"{ix}: pid {e_pid!r}, {controller} {e_comp!r}"
+        allowed = LIMITS.worst_allowed_N(e_pid)
+        assert e_comp <= allowed, (
+            f"{controller} {ix} = {e_comp:.1f} N is worse than pid's {e_pid:.1f} N by more than "
+            f"{LIMITS.worse_rel:.0%} + {LIMITS.worse_abs_N:g} N (allowed {allowed:.1f} N)")
+    _done(example)
