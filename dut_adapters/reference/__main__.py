@@ -50,6 +50,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="exit 3 if no plant frame arrives within this time")
     p.add_argument("--plant-silence-timeout-s", type=float, default=10.0,
                    help="exit 3 if the plant, once heard, is silent this long")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run under SCHED_FIFO at priority N (0 = normal scheduling; falls back cleanly)")
     p.add_argument("--report", metavar="FILE", default=None, help=f"write the report here (default ${ENV_REPORT}, else stdout)")
     return p
 
@@ -108,7 +110,7 @@ def build(args: argparse.Namespace, environ=os.environ):
     options = DutOptions(
         period_s=period_s, filter_cutoff_Hz=cutoff, first_frame_timeout_s=args.first_frame_timeout_s,
         plant_silence_timeout_s=args.plant_silence_timeout_s, max_stale_steps=args.max_stale_steps,
-        max_corrupt_in_row=args.max_corrupt_in_row, sensor_range_mV=rng,
+        max_corrupt_in_row=args.max_corrupt_in_row, sensor_range_mV=rng, rt_priority=args.rt_priority,
     )
     protocol = Protocol(environ.get(ENV_DBC) or None)
     controller = make_controller(args.controller, nominal, period_s)

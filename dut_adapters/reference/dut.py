@@ -24,6 +24,7 @@ step.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import signal
@@ -88,6 +89,8 @@ class DutOptions:
     #: fault ``sensor_out_of_range`` when a sensor voltage leaves [low, high] mV (None = no check)
     sensor_range_mV: tuple[float, float] | None = None
     select_timeout_s: float = 0.0002
+    #: SCHED_FIFO priority for the DUT process (0 = leave the scheduler alone); realtime runs
+    rt_priority: int = 0
 
 
 class ReferenceDut:
@@ -140,6 +143,7 @@ class ReferenceDut:
         self._last_rx = None
         self._frame_ids = {n: protocol.frame_id(n) for n in TX_MESSAGES}
         self.endpoint: BusEndpoint | None = None
+        self.runtime_measures: dict = {}
 
     # -- lifecycle ------------------------------------------------------
     def request_stop(self, reason: str = "sigterm") -> None:
@@ -154,9 +158,26 @@ class ReferenceDut:
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
 
+    def apply_runtime_measures(self) -> dict:
+        """Freeze the start-up heap out of the garbage collector; SCHED_FIFO if asked. Returns what was applied."""
+        applied: dict[str, Any] = {}
+        gc.collect()
+        gc.freeze()  # start-up objects never scanned again: shorter collections during the run
+        applied["gc_freeze"] = True
+        prio = self.options.rt_priority
+        if prio:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+                applied["sched_fifo"] = prio
+            except (AttributeError, OSError, PermissionError) as err:
+                applied["sched_fifo"] = f"not applied: {err}"
+        self.runtime_measures = applied
+        return applied
+
     def run(self) -> int:
         """Run until the plant finishes or stops, a signal, or plant silence; returns the exit code."""
         self.endpoint = BusEndpoint(self.bus_config, "dut")
+        self.apply_runtime_measures()
         try:
             self._loop()
         except Exception as err:  # noqa: BLE001 - report what went wrong, exit non-zero
@@ -393,6 +414,7 @@ class ReferenceDut:
             "filter_cutoff_Hz": self.options.filter_cutoff_Hz,
             "calibration": self.cal.as_dict(),
             "bus": self.bus_config.describe(),
+            "runtime_measures": self.runtime_measures,
         }
 
 

@@ -53,6 +53,7 @@ EXIT_OK, EXIT_CONFIG, EXIT_FAILED, EXIT_INTERNAL = 0, 2, 3, 4
 EMULATOR_JSON = "emulator.json"
 RECORDING = "recording.mcap"
 DEFAULT_OUT_DIR = Path("runs")
+REFERENCE_DUT_RT_PRIORITY = 5
 
 
 @dataclass(frozen=True)
@@ -244,7 +245,10 @@ def dut_adapter_for(spec: RunSpec):
         else:
             from dut_adapters.reference import reference_argv
 
-            argv = reference_argv(spec.controller, spec.nominal_file, spec.nominal_overrides)
+            # realtime: the reference DUT asks for SCHED_FIFO just below the emulator's (10), as
+            # firmware would run its control task; it blocks in select between frames
+            extra = ("--rt-priority", str(REFERENCE_DUT_RT_PRIORITY)) if spec.mode == "realtime" else ()
+            argv = reference_argv(spec.controller, spec.nominal_file, spec.nominal_overrides, extra)
         return make_adapter("process", argv, period_s=spec.period_s, dbc_path=DEFAULT_DBC)
     return make_adapter(spec.dut_adapter)
 
@@ -473,7 +477,10 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
         exit_code = EXIT_INTERNAL
     elif reason is not None:  # DUT could not start
         exit_code = EXIT_FAILED
-    elif dut_early is not None:
+    elif (dut_early is not None and not (emu_code == 0 and emu is not None and emu.get("ok"))
+          and not _dut_followed_plant(dut_early, dut_report)):
+        # the DUT ended while the emulator was still running and the run did not finish
+        # (a DUT that exits on PlantStatus finished may end before the emulator process does)
         reason_code = "dut_exited"
         reason = (f"dut_exited: the DUT ({' '.join(dut_info.get('argv') or []) or spec.dut_adapter}) "
                   f"ended with {_status_text(dut_early)} before the run finished")
@@ -546,6 +553,11 @@ def _reason_code(emu: dict | None) -> str | None:
     if isinstance(ss, Mapping):
         return ss.get("reason")
     return None
+
+
+def _dut_followed_plant(status: int | None, report: dict | None) -> bool:
+    """True if the DUT ended with 0 because the plant told it to (PlantStatus finished / safe_stop)."""
+    return status == 0 and bool(report) and report.get("exit_reason") in ("plant_finished", "plant_safe_stop")
 
 
 def _dut_report(adapter) -> dict | None:

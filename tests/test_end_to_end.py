@@ -1,0 +1,102 @@
+"""``hil run`` end to end: emulator process + DUT process on a real bus, result.json checked."""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil.kernel.bus import afcan_available
+from hil.orchestration.cli import main
+
+HERE = Path(__file__).parent
+CYCLIC = ("PlantAnalog", "PlantMotion", "ForceSetpoint")
+
+
+def _hil_run(tmp_path, *args):
+    out = tmp_path / "runs"
+    code = main(["run", "--condition", "table1-1", "--duration", "2", "--out", str(out), "-q", *args])
+    (run_dir,) = out.iterdir()
+    return code, json.loads((run_dir / "result.json").read_text()), run_dir
+
+
+def _assert_frames_agree(result):
+    plant = result["frames"]["plant_per_message"]
+    dut = result["frames"]["dut_per_message"]
+    for name in CYCLIC:
+        assert plant[name]["sent"] == dut[name]["received"] == result["steps"]["done"], name
+    assert dut["DutCommand"]["sent"] == plant["DutCommand"]["received"]
+    assert result["frames"]["plant"]["lost"] == 0 and result["frames"]["dut"]["lost"] == 0
+    assert result["frames"]["plant"]["corrupt"] == 0 and result["frames"]["dut"]["corrupt"] == 0
+
+
+def _assert_dut_was_another_process(result):
+    pid = result["dut"]["pid"]
+    assert isinstance(pid, int) and pid != os.getpid()
+    emu = json.loads((Path(result["run_dir"]) / "emulator.json").read_text())
+    assert pid != emu["pid"] and emu["pid"] != os.getpid()
+
+
+def test_lockstep_pid_run_answers_every_step_and_tracks_the_force(tmp_path):
+    code, r, run_dir = _hil_run(tmp_path, "--controller", "pid")
+    assert code == 0, r["reason"]
+    assert r["ok"] is True and r["reason"] is None
+    assert r["condition"] == "table1-1" and r["controller"] == "pid" and r["mode"] == "lockstep"
+    assert r["duration_s"] == pytest.approx(2.0)
+    assert r["steps"]["planned"] == r["steps"]["done"] == r["steps"]["answered_by_dut"] == 2000
+    _assert_dut_was_another_process(r)
+    _assert_frames_agree(r)
+    assert r["timing"]["missed_commands"] == 0
+    # the reference is a 1000 N sine: the force follows it
+    assert 0.0 <= r["mean_force_error_N"] <= r["max_force_error_N"] < 500.0
+    assert r["dut"]["exit_code"] == 0 and r["dut"]["exit_reason"] == "plant_finished"
+    for key in ("recording", "emulator_json", "dut_stdout", "dut_stderr"):
+        assert (run_dir / r["files"][key]).exists(), key
+    assert r["versions"]["numpy"] and r["versions"]["python"]
+
+
+def test_realtime_run_reports_sane_timing(tmp_path):
+    # generous DUT-silence limits: this checks the timing figures, not this (shared, noisy) machine's
+    # ability to meet a 5-period deadline; missed commands are counted, not fatal
+    code, r, _ = _hil_run(tmp_path, "--controller", "pid", "--mode", "realtime",
+                          "--command-timeout-periods", "2000", "--heartbeat-timeout-s", "5")
+    assert code == 0, r["reason"]
+    assert r["mode"] == "realtime"
+    t = r["timing"]
+    lat, cl = t["lateness_us"], t["command_latency_us"]
+    for stats in (lat, cl):
+        assert 0.0 <= stats["p50"] <= stats["p99"] <= stats["max"]
+    assert t["overruns"] >= 0 and t["missed_commands"] >= 0
+    assert t["period_s"] == pytest.approx(1e-3)
+    _assert_dut_was_another_process(r)
+
+
+def test_dut_cmd_runs_any_executable_the_same_way(tmp_path):
+    code, r, _ = _hil_run(tmp_path, "--dut-cmd", sys.executable, str(HERE / "dut_minimal.py"))
+    assert code == 0, r["reason"]
+    assert r["controller"] is None and r["dut_cmd"][-1].endswith("dut_minimal.py")
+    assert r["steps"]["done"] == r["steps"]["answered_by_dut"] or r["steps"]["answered_by_dut"] is None
+    assert r["frames"]["plant_per_message"]["DutCommand"]["received"] == 2000
+    for name in CYCLIC:
+        assert r["frames"]["dut_per_message"][name]["received"] == r["frames"]["plant_per_message"][name]["sent"]
+    _assert_dut_was_another_process(r)
+
+
+def test_dut_that_exits_at_once_fails_the_run_naming_its_exit_code(tmp_path, capsys):
+    code, r, _ = _hil_run(tmp_path, "--dut-cmd", sys.executable, "-c", "import sys; sys.exit(7)")
+    assert code != 0
+    assert r["ok"] is False and r["reason_code"] == "dut_exited"
+    assert "exit code 7" in r["reason"]
+    assert r["dut"]["exit_code"] == 7
+    assert "exit code 7" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not afcan_available(), reason="this kernel has no SocketCAN (AF_CAN): socketcan run skipped")
+def test_socketcan_vcan0_run(tmp_path):
+    if not Path("/sys/class/net/vcan0").exists():
+        pytest.skip("SocketCAN present but no vcan0 interface (ip link add dev vcan0 type vcan && ip link set up vcan0)")
+    code, r, _ = _hil_run(tmp_path, "--controller", "pid", "--bus-interface", "socketcan", "--bus-channel", "vcan0")
+    assert code == 0, r["reason"]
+    assert r["bus"]["interface"] == "socketcan"
+    _assert_frames_agree(r)
