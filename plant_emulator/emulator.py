@@ -456,8 +456,11 @@ def summarize(prep: _Prepared, log, out, link, plant, rt: dict | None, recording
     }
 
 
-def run(prep: _Prepared) -> tuple[int, dict]:
-    """Play one prepared run; returns (exit code, summary).  Closes everything it opened."""
+def run(prep: _Prepared, stop_request=None) -> tuple[int, dict]:
+    """Play one prepared run; returns (exit code, summary).  Closes everything it opened.
+
+    ``stop_request`` (:class:`plant_emulator.loop.StopRequest`): set it to end the run early, safely.
+    """
     from hil.kernel.bus import BusEndpoint
     from hil.kernel.clock import apply_realtime
     from hil.kernel.protocol.codec import default_protocol
@@ -511,8 +514,8 @@ def run(prep: _Prepared) -> tuple[int, dict]:
             import gc
             gc.collect()
             gc.freeze()  # fewer, shorter collections over the run's long-lived objects
-        with _stop_on_signals():
-            out = run_loop(plant, link, cond, settings, log, recorder=recorder, t0_ns=t0, faults=prep.faults)
+        out = run_loop(plant, link, cond, settings, log, recorder=recorder, t0_ns=t0, faults=prep.faults,
+                       stop_request=stop_request)
     except BaseException as err:  # noqa: BLE001 - internal error: still tell the DUT, summarize, close
         internal = err
         tb = traceback.format_exc()
@@ -549,20 +552,21 @@ def run(prep: _Prepared) -> tuple[int, dict]:
 
 
 class _stop_on_signals:
-    """SIGTERM (and SIGINT) during the run raise OperatorStop: a safe stop, summary written."""
+    """SIGTERM (and SIGINT) during the run request a safe stop (Reason operator_stop); summary written."""
+
+    def __init__(self, request) -> None:
+        self.request = request
+        self._old: dict = {}
 
     def __enter__(self):
         import signal
         import threading
 
-        from plant_emulator.loop import OperatorStop
-
-        self._old = {}
         if threading.current_thread() is not threading.main_thread():
             return self
 
         def handler(signum, frame):
-            raise OperatorStop(signal.Signals(signum).name)
+            self.request.request(signal.Signals(signum).name)
         for sig in (signal.SIGTERM, signal.SIGINT):
             self._old[sig] = signal.signal(sig, handler)
         return self
@@ -586,12 +590,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         prep = prepare(cfg, ignored)
     except ConfigError as err:
         print(f"plant_emulator: configuration error: {err}", file=sys.stderr)
-        if run_dir is None and argv is not None:
-            run_dir = _run_dir_from_argv(argv)
+        if run_dir is None:
+            run_dir = _run_dir_from_argv(list(argv) if argv is not None else sys.argv[1:])
         _failure_summary(run_dir, "config_error", str(err), t_start)
         return EXIT_CONFIG
+    from plant_emulator.loop import StopRequest
+
+    stop_request = StopRequest()
     try:
-        code, summary = run(prep)
+        with _stop_on_signals(stop_request):
+            code, summary = run(prep, stop_request)
     except ConfigError as err:  # e.g. a fault value the plant rejects
         print(f"plant_emulator: configuration error: {err}", file=sys.stderr)
         _failure_summary(run_dir, "config_error", str(err), t_start)
@@ -610,12 +618,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run_dir_from_argv(argv: Sequence[str]) -> str | None:
+    """Best effort: the run dir of a command line that failed to parse (option, else the spec file's)."""
     argv = list(argv)
+    spec = None
     for i, a in enumerate(argv):
         if a == "--run-dir" and i + 1 < len(argv):
             return argv[i + 1]
         if a.startswith("--run-dir="):
             return a.split("=", 1)[1]
+        if a == "--spec" and i + 1 < len(argv):
+            spec = argv[i + 1]
+        elif a.startswith("--spec="):
+            spec = a.split("=", 1)[1]
+    if spec is not None:
+        try:
+            value = json.loads(Path(spec).read_text()).get("run_dir")
+            return str(value) if value else None
+        except (OSError, ValueError, AttributeError):
+            return None
     return None
 
 

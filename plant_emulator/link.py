@@ -19,6 +19,8 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+import can
+
 from hil.kernel.bus import BusEndpoint
 from hil.kernel.protocol.codec import Protocol
 from hil.kernel.protocol.e2e import CounterMonitor, FrameStats
@@ -86,6 +88,8 @@ class PlantLink:
         self._id_cmd = protocol.frame_id("DutCommand")
         self._id_hb = protocol.frame_id("DutHeartbeat")
         self._ids = {name: protocol.frame_id(name) for name in TX_MESSAGES}
+        self._msgs = {name: can.Message(arbitration_id=self._ids[name], data=bytes(protocol.message(name).length),
+                                        is_extended_id=False, is_fd=False) for name in TX_MESSAGES}
         self._lim = {}
         for name, sig in (("PlantAnalog", "P1Voltage"), ("PlantMotion", "LoadPosVoltage"),
                           ("PlantMotion", "MotorSpeed"), ("ForceSetpoint", "ForceRef")):
@@ -109,7 +113,9 @@ class PlantLink:
 
     # ------------------------------------------------------------------ send
     def _send(self, name: str, signals: dict, counter: int) -> None:
-        msg = self.proto.can_message(name, signals, counter)
+        # one reused python-can Message per frame kind: only its payload changes (saves an allocation)
+        msg = self._msgs[name]
+        msg.data = bytearray(self.proto.encode(name, signals, counter))
         ok = self.ep.send(msg)
         st = self.tx[name]
         if ok:

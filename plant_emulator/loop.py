@@ -35,7 +35,7 @@ import numpy as np
 from hil.kernel.clock import LockstepClock, PeriodicScheduler
 from plant_emulator.link import DUT_STATE, STOP_REASON, PlantLink
 
-__all__ = ["LoopSettings", "StepLog", "Outcome", "OperatorStop", "run_loop"]
+__all__ = ["LoopSettings", "StepLog", "Outcome", "OperatorStop", "StopRequest", "run_loop"]
 
 STATUS_PERIOD_NS = 20_000_000
 PROGRESS_PERIOD_NS = 100_000_000
@@ -76,8 +76,9 @@ class StepLog:
         self.answered = np.zeros(n, dtype=bool)  # a command answering step n arrived in time
         self.latency_ns = np.full(n, np.nan)  # its arrival - ForceSetpoint n sent
         self.sent_ns = np.zeros(n, dtype=np.int64)  # ForceSetpoint n sent
-        self.planned_ns = np.zeros(n, dtype=np.int64)  # tick n planned (realtime) / started (lockstep)
-        self.lateness_ns = np.full(n, np.nan)  # realtime only
+        # ticks 0..n (tick n+1 ends step n): planned (realtime) / started (lockstep), lateness (realtime only)
+        self.planned_ns = np.zeros(n + 1, dtype=np.int64)
+        self.lateness_ns = np.full(n + 1, np.nan)
         self.steps_done = 0  # steps integrated with DUT commands
         self.tail_steps = 0  # steps integrated in the safe state after a stop
 
@@ -108,10 +109,26 @@ class _Stop(Exception):
 
 
 class OperatorStop(_Stop):
-    """Raised from a SIGTERM/SIGINT handler: stop the run safely (Reason operator_stop)."""
+    """An operator asked the run to stop (SIGTERM/SIGINT): a safe stop with Reason operator_stop."""
 
     def __init__(self, signame: str) -> None:
         super().__init__("operator_stop", f"stopped by {signame}")
+
+
+class StopRequest:
+    """Set from a signal handler (``request(name)``), checked by the loop at every step and wait.
+
+    A handler that raised instead could be swallowed by a library's broad
+    ``except Exception`` (e.g. inside a frame decode) and lose a frame.
+    """
+
+    __slots__ = ("signame",)
+
+    def __init__(self) -> None:
+        self.signame: str | None = None
+
+    def request(self, signame: str) -> None:
+        self.signame = signame
 
 
 def _progress(step: int, total: int, t_s: float) -> None:
@@ -149,6 +166,7 @@ class _Run:
         self.i_p1 = names.index("p1_Pa")
         self.i_p2 = names.index("p2_Pa")
         link.sent_ns = log.sent_ns
+        self.stop_request = StopRequest()
 
     # -------------------------------------------------------------- helpers
     def now(self) -> int:
@@ -172,6 +190,8 @@ class _Run:
         self.check_dut(now)
 
     def check_dut(self, now: int) -> None:
+        if self.stop_request.signame is not None:
+            raise OperatorStop(self.stop_request.signame)
         link = self.link
         if link.hb_state == DUT_STATE["fault"]:
             raise _Stop("dut_fault", f"DUT heartbeat reports state fault (FaultCode {link.hb_fault_code})")
@@ -240,6 +260,8 @@ class _Run:
         ready = (DUT_STATE["ready"], DUT_STATE["running"])
         while True:
             now = self.clock()
+            if self.stop_request.signame is not None:
+                raise OperatorStop(self.stop_request.signame)
             if link.hb_state in ready:
                 self.event("dut_ready", {"dut_state": link.hb_state, "after_s": (now - self.t0) * 1e-9})
                 return
@@ -335,11 +357,11 @@ class _Run:
             self.out.final_commands_V = held
             self.integrate(n, held)
             m = n + 1
+            log.planned_ns[m] = planned - t0
+            log.lateness_ns[m] = late
+            if rec is not None:
+                rec.tick(m, planned - t0, actual - t0, late, late > self.period_ns)
             if m < n_steps:
-                log.planned_ns[m] = planned - t0
-                log.lateness_ns[m] = late
-                if rec is not None:
-                    rec.tick(m, planned - t0, actual - t0, late, late > self.period_ns)
                 self.apply_faults(m)
                 self.send(m, self.sample(m))
             self.periodic(m)
@@ -392,14 +414,18 @@ class _Run:
 
 
 def run_loop(plant, link: PlantLink, condition, settings: LoopSettings, log: StepLog, *, recorder=None,
-             clock_ns=time.perf_counter_ns, t0_ns: int = 0, faults=()) -> Outcome:
+             clock_ns=time.perf_counter_ns, t0_ns: int = 0, faults=(), stop_request: StopRequest | None = None
+             ) -> Outcome:
     """Play one run; returns how it ended (``log`` holds the per-step data).
 
     ``faults``: ``(step, kwargs)`` pairs; at ``step`` the loop calls
-    ``plant.set_actuator_fault(**kwargs)``.
+    ``plant.set_actuator_fault(**kwargs)``.  ``stop_request``: set it (from a
+    signal handler) to end the run with a safe stop, Reason operator_stop.
     """
     out = Outcome()
     run = _Run(plant, link, condition, settings, log, recorder, out, clock_ns, t0_ns, faults)
+    if stop_request is not None:
+        run.stop_request = stop_request
     link.on_event = run.event
     out.wall_start_ns = clock_ns()
     try:
