@@ -79,6 +79,13 @@ def test_calibration_round_trip_uses_nominal_values():
         assert cal.position.to_si(cal.position.to_mV(x)) == pytest.approx(nominal.position_m(cal.position.to_mV(x)))
 
 
+def test_tank_sensor_has_its_own_calibration():
+    nominal = load_nominal_params()
+    cal = Calibration.from_nominal(nominal)
+    assert cal.tank.gain_mV_per_unit == nominal["sensors.ptank_gain_mV_per_Pa"]
+    assert cal.tank.to_si(cal.tank.to_mV(5e5)) == pytest.approx(5e5)
+
+
 def test_calibration_follows_nominal_overrides():
     nominal = load_nominal_params(overrides={"sensors.pressure_offset_mV": 400.0})
     assert Calibration.from_nominal(nominal).pressure.to_si(400.0) == 0.0

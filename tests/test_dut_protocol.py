@@ -20,7 +20,7 @@ from hil.kernel.bus import BusConfig  # noqa: E402
 CAL = Calibration.from_nominal(load_nominal_params())
 P1_MV = CAL.pressure.to_mV(2.0e6)
 P2_MV = CAL.pressure.to_mV(5.0e5)
-PT_MV = CAL.pressure.to_mV(5.0e5)
+PT_MV = CAL.tank.to_mV(5.0e5)
 XL_MV = CAL.position.to_mV(0.0)
 
 

@@ -44,20 +44,25 @@ class LinearSensor:
 class Calibration:
     """All of the DUT's sensor calibrations."""
 
-    pressure: LinearSensor
-    position: LinearSensor
+    pressure: LinearSensor  # both chamber pressure sensors (p1, p2)
+    position: LinearSensor  # loading-cylinder position sensor (x_L)
+    tank: LinearSensor  # tank pressure sensor (its own range; the chamber calibration if none is declared)
 
     @classmethod
     def from_nominal(cls, nominal: Any) -> "Calibration":
         """From the DUT's nominal parameters (anything indexable by the ``sensors.*`` keys)."""
         values: Mapping[str, Any] = getattr(nominal, "values", nominal)
         try:
-            return cls(
-                pressure=LinearSensor("pressure", float(values["sensors.pressure_gain_mV_per_Pa"]),
-                                      float(values["sensors.pressure_offset_mV"])),
-                position=LinearSensor("position", float(values["sensors.position_gain_mV_per_m"]),
-                                      float(values["sensors.position_offset_mV"])),
-            )
+            pressure = LinearSensor("pressure", float(values["sensors.pressure_gain_mV_per_Pa"]),
+                                    float(values["sensors.pressure_offset_mV"]))
+            position = LinearSensor("position", float(values["sensors.position_gain_mV_per_m"]),
+                                    float(values["sensors.position_offset_mV"]))
+            if "sensors.ptank_gain_mV_per_Pa" in values:
+                tank = LinearSensor("tank pressure", float(values["sensors.ptank_gain_mV_per_Pa"]),
+                                    float(values.get("sensors.ptank_offset_mV", 0.0)))
+            else:
+                tank = LinearSensor("tank pressure", pressure.gain_mV_per_unit, pressure.offset_mV)
+            return cls(pressure=pressure, position=position, tank=tank)
         except KeyError as err:
             raise ConfigError(f"DUT calibration: nominal parameters lack key {err.args[0]!r}") from err
 
@@ -67,4 +72,6 @@ class Calibration:
             "pressure_offset_mV": self.pressure.offset_mV,
             "position_gain_mV_per_m": self.position.gain_mV_per_unit,
             "position_offset_mV": self.position.offset_mV,
+            "ptank_gain_mV_per_Pa": self.tank.gain_mV_per_unit,
+            "ptank_offset_mV": self.tank.offset_mV,
         }

@@ -332,7 +332,7 @@ class ReferenceDut:
             force_ref_N=sig["ForceRef"],
             p1_Pa=self.f_p1(to_pa(p1_mV)),
             p2_Pa=self.f_p2(to_pa(p2_mV)),
-            ptank_Pa=self.f_pt(to_pa(pt_mV)),
+            ptank_Pa=self.f_pt(self.cal.tank.to_si(pt_mV)),
             x_L_m=self.cal.position.to_si(xl_mV),
             motor_speed_rad_s=motion["MotorSpeed"] * RPM_TO_RAD_S,
         )
