@@ -600,7 +600,8 @@ def build_result(*, spec: RunSpec, condition: Condition, run_dir: Path, bus: Bus
         "wall_s": emu.get("wall_s"),
         "realtime_factor": emu.get("realtime_factor"),
         "run_wall_s": wall_s,
-        "rt": emu_timing.get("rt") if "rt" in emu_timing else emu.get("rt"),
+        "realtime_measures": emu_timing.get("realtime_measures"),
+        "dut_runtime_measures": rep.get("runtime_measures"),
     }
     files = {
         "recording": RECORDING if (run_dir / RECORDING).exists() else None,
