@@ -71,3 +71,8 @@ def test_summary_table_shows_the_verdict_and_errors():
 def test_view_of_a_missing_directory_is_a_config_error(tmp_path, capsys):
     assert main(["view", str(tmp_path / "nope")]) == 2
     assert "not a directory" in capsys.readouterr().err
+
+
+def test_emulate_passes_its_arguments_to_the_emulator(tmp_path, capsys):
+    assert main(["emulate", "--condition", "nope", "--run-dir", str(tmp_path)]) == 2
+    assert "nope" in capsys.readouterr().err

@@ -16,7 +16,7 @@
 
 Exit codes (:attr:`RunResult.exit_code`): 0 run finished and ok, 2 configuration
 error (of the emulator), 3 run failed (safe stop, DUT died, timeout), 4 internal
-error.
+error, 130 interrupted (Ctrl-C; everything is still stopped and result.json written).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from hil.kernel.result import (
 )
 
 MODES = ("lockstep", "realtime")
-EXIT_OK, EXIT_CONFIG, EXIT_FAILED, EXIT_INTERNAL = 0, 2, 3, 4
+EXIT_OK, EXIT_CONFIG, EXIT_FAILED, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
 EMULATOR_JSON = "emulator.json"
 RECORDING = "recording.mcap"
 DEFAULT_OUT_DIR = Path("runs")
@@ -399,6 +399,7 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
     dut_early: int | None = None  # DUT exit status if it ended before the emulator
     timed_out = False
     internal_error: str | None = None
+    interrupted = False
     emu_stderr_path = run_dir / "emulator.stderr"
 
     try:
@@ -450,9 +451,16 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
                 break
             time.sleep(0.05)
         bar.done()
+    except KeyboardInterrupt:
+        interrupted = True
+        notes.append("interrupted (SIGINT / Ctrl-C): DUT and emulator stopped")
     except Exception as err:  # noqa: BLE001 - whatever happened, stop everything and write the result
         internal_error = f"{type(err).__name__}: {err}"
     finally:
+        # the emulator first (if it is still running, on an error path): its safe stop /
+        # finished frames tell the DUT to exit by itself; then the DUT, under a timeout
+        if emu_proc is not None:
+            _terminate(emu_proc, spec.stop_timeout_s)
         if adapter is not None:
             try:
                 if dut_early is None and adapter.wait(spec.dut_exit_grace_s) is None:
@@ -460,8 +468,6 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
                 adapter.stop(spec.stop_timeout_s)
             except Exception as err:  # noqa: BLE001
                 notes.append(f"stopping the DUT failed: {err}")
-        if emu_proc is not None:
-            _terminate(emu_proc, spec.stop_timeout_s)
         if emu_out is not None:
             emu_out.join(timeout=2.0)
 
@@ -472,7 +478,10 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
     dut_report = _dut_report(adapter)
 
     exit_code = EXIT_OK
-    if internal_error is not None:
+    if interrupted:
+        reason_code, reason = "operator_stop", "operator_stop: the run was interrupted (Ctrl-C)"
+        exit_code = EXIT_INTERRUPTED
+    elif internal_error is not None:
         reason_code, reason = "internal_error", f"internal_error: the runner failed: {internal_error}"
         exit_code = EXIT_INTERNAL
     elif reason is not None:  # DUT could not start
