@@ -91,17 +91,56 @@ def test_ideal_compensators_cancel_their_disturbance_path(nominal, name):
     s = 2j * math.pi * f
     g = np.polyval(num, s) / np.polyval(den, s)
     H = lambda tf: np.polyval(tf.num, s) / np.polyval(tf.den, s)  # noqa: E731
+    Zs = np.polyval(lm.Z_poly(lp), s)
     exact = {
         "G_xc1": H(lm.G1x(lp)) / H(lm.G1v(lp)),
-        "G_pc1": H(lm.G1p(lp)) / H(lm.G1v(lp)),
+        # compound-drive cut: only the leakage part C_ce Z of G1p / G2p (docs/controllers.md)
+        "G_pc1": lp.C_ce * Zs / H(lm.G1v(lp)),
         "G_xc2": H(lm.G2x(lp)) / H(lm.G2v(lp)),
-        "G_pc2": H(lm.G2p(lp)) / H(lm.G2v(lp)),
+        "G_pc2": lp.C_ce * Zs / H(lm.G2v(lp)),
         "G_xc3": H(lm.G3x(lp)) / H(lm.G3v(lp)),
         "G_ff1": 1 / H(lm.P1_over_Ug(lp)),
         "G_ff2": 1 / H(lm.P2_over_Ug(lp)),
         "G_ff3": 1 / H(lm.F_over_Ug(lp)),
     }[name]
     np.testing.assert_allclose(np.abs(g / exact), 1.0, atol=0.02)
+
+
+@pytest.mark.parametrize("name, paper, path", [("G_pc1_paper", "G1p", "G1v"), ("G_pc2_paper", "G2p", "G2v")])
+def test_paper_pressure_compensators_kept_for_reference_cancel_their_path(nominal, name, paper, path):
+    lp = nominal.linear()
+    num, den = getattr(comp, name)(lp)
+    s = 2j * math.pi * np.array([0.05, 0.2])
+    H = lambda tf: np.polyval(tf.num, s) / np.polyval(tf.den, s)  # noqa: E731
+    exact = H(getattr(lm, paper)(lp)) / H(getattr(lm, path)(lp))
+    np.testing.assert_allclose(np.abs(np.polyval(num, s) / np.polyval(den, s) / exact), 1.0, atol=0.02)
+
+
+def test_valve_position_compensators_leave_the_pump_share_when_pl_is_on(nominal):
+    lp = nominal.linear()
+    a_p = comp.pump_share_area(lp)
+    assert lp.A2 < a_p < lp.A1
+    K1, K2 = lm.flow_gains(lp)
+    vl = make_controller("vl", nominal, DT)
+    vlpl = make_controller("vlpl", nominal, DT)
+    assert vl.pump_area == 0.0 and vlpl.pump_area == pytest.approx(a_p)
+    np.testing.assert_allclose(vl.comps["G_xc1"].num_g[-2], lp.A1 / (lp.K_axv * K1))
+    np.testing.assert_allclose(vlpl.comps["G_xc1"].num_g[-2], (lp.A1 - a_p) / (lp.K_axv * K1))
+    np.testing.assert_allclose(vlpl.comps["G_xc2"].num_g[-2], (lp.A2 - a_p) / (lp.K_axv * K2))
+
+
+def test_tracking_compensator_carries_the_pump_load_torque(nominal):
+    # static force in a torque-mode drive: drive voltage = D_p (p1_ref - p2_ref) / (K_V K_t) + the flow part
+    lp = nominal.linear()
+    c = make_controller("pt", nominal, DT)
+    F = 1000.0
+    mm = Measurements(t_s=0.0, force_ref_N=F, p1_Pa=5e5, p2_Pa=5e5, ptank_Pa=5e5, x_L_m=0.0, motor_speed_rad_s=0.0)
+    for _ in range(2000):
+        c.update(mm)
+    dp = c.last["p1_ref_Pa"] - c.last["p2_ref_Pa"]
+    assert c.last["G_ff3_torque"] == pytest.approx(lp.D_p * dp / (lp.K_V * lp.K_t), rel=1e-6)
+    num, den = comp.G_ff3(lp)
+    assert c.last["G_ff3"] == pytest.approx(c.last["G_ff3_torque"] + num[-1] / den[-1] * F, rel=1e-6)
 
 
 def test_compensators_are_zero_for_constant_zero_inputs(blocks):

@@ -12,7 +12,13 @@ Signs (see the module docstring of ``linear_models``):
 
     U1 += +G_xc1 X_L - G_pc1 P2 + G_ff1 P1_ref
     U2 += -G_xc2 X_L - G_pc2 P1 + G_ff2 P2_ref
-    U  += +G_xc3 X_L + G_ff3 F_ref
+    U  += +G_xc3 X_L + G_ff3 F_ref + G_ff3_torque (P1_ref - P2_ref)
+
+Re-derivations for the compound drive (docs/controllers.md, "Compensators"):
+G_pc1/G_pc2 keep only the leakage path (the paper's ``A1 A2 s`` term double-counts
+the piston motion the pump loop holds); G_xc1/G_xc2 supply only the share of the
+volume change the pump does not move when G_xc3 is active; G_ff3 gains the
+pump's load torque (torque-mode drive).
 """
 
 from __future__ import annotations
@@ -25,35 +31,72 @@ from hil.kernel.linear_models import LinearParams, truncate
 COMPENSATORS = ("G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3", "G_ff1", "G_ff2", "G_ff3")
 
 
-def G_xc1(lp: LinearParams):
-    """Valve-1 position load compensation, eqs. 37 and 40: ``trunc2(A1 s valve(s)) / (K_axv K1)``.
+def pump_share_area(lp: LinearParams) -> float:
+    """``A_eff = (A1^2 V2 + A2^2 V1)/(A1 V2 + A2 V1)``: flow per piston speed the pump moves under G_xc3.
+
+    G_xc3 makes the pump deliver ``A_eff dx_L/dt`` from chamber 2 to chamber 1 (the
+    flow that keeps ``F`` unchanged with both chambers closed, eqs. 53-63).
+    """
+    return (lp.A1**2 * lp.V2 + lp.A2**2 * lp.V1) / (lp.A1 * lp.V2 + lp.A2 * lp.V1)
+
+
+def G_xc1(lp: LinearParams, pump_area: float = 0.0):
+    """Valve-1 position load compensation, eqs. 37 and 40: ``trunc2((A1 - A_p) s valve(s)) / (K_axv K1)``.
 
     G1x/G1v = A1 s Z(s) valve(s) / (K_axv K1 Z(s)); Z cancels exactly.
-    Result: ``(2 zeta A1/w s^2 + A1 s) / (K_axv K1)`` (as printed, A_p1 = A1).
+    Result: ``(2 zeta A1/w s^2 + A1 s) / (K_axv K1)`` (as printed, A_p1 = A1) when the
+    valve loop works alone (``pump_area = 0``).  With the pump loop's G_xc3 in the
+    same controller (vlpl, fl) the pump already moves ``A_p dx/dt`` into chamber 1
+    (``A_p`` = :func:`pump_share_area`), so the valve supplies only the rest,
+    ``(A1 - A_p) dx/dt``: the paper's loops, each derived with the other actuator
+    absent, would otherwise feed the same volume change twice.
     """
     K1, _ = lm.flow_gains(lp)
-    return truncate(np.polymul([lp.A1, 0.0], lm.valve_poly(lp))) / (lp.K_axv * K1), np.array([1.0])
+    return truncate(np.polymul([lp.A1 - pump_area, 0.0], lm.valve_poly(lp))) / (lp.K_axv * K1), np.array([1.0])
 
 
 def G_pc1(lp: LinearParams):
-    """Valve-1 pressure load compensation, eqs. 36, 38-39: ``trunc2(G1p valve) / (K_axv K1 Z)``.
+    """Valve-1 pressure load compensation, eqs. 36, 38-39, for the compound drive: ``C_ce valve(s) / (K_axv K1)``.
 
-    The printed eq. 39 has a garbled s^1 coefficient and ``m_t s + B_p + K``
-    in its denominator; re-derived numerator (s^2, s, 1):
-    ``C m + (C B + A1 A2) 2 zeta/w + C K/w^2``, ``C B + A1 A2 + 2 zeta C K/w``, ``C K``.
+    The paper's ratio G1p/G1v = ``(C_ce Z + A1 A2 s) valve / (K_axv K1 Z)`` (its eq. 39
+    also has a garbled s^1 coefficient and ``m_t s + B_p + K`` in the denominator) is
+    derived with the valve loop alone: the other chamber's pressure moves the piston
+    and nothing else acts on it.  In the PCDS the pump loop holds the force, and so
+    the piston, against exactly that motion; the ``A1 A2 s`` term fed with the measured
+    ``dp2/dt`` then counts the same motion a second time and, being a derivative of a
+    measured pressure fed into the other loop, couples the two valve loops into an
+    oscillation (1238 N max error on table1-1 before this change, docs/calibration.md).
+    What is left is the leakage path ``C_ce (p2 - p1)`` the valve must make up.
     """
+    K1, _ = lm.flow_gains(lp)
+    return truncate(lp.C_ce * lm.valve_poly(lp)) / (lp.K_axv * K1), np.array([1.0])
+
+
+def G_pc1_paper(lp: LinearParams):
+    """The paper's G_pc1 = trunc2(G1p valve) / (K_axv K1 Z) (eqs. 36, 38-39 re-derived), kept for reference and tests."""
     K1, _ = lm.flow_gains(lp)
     return truncate(np.polymul(lm.G1p_poly(lp), lm.valve_poly(lp))), lp.K_axv * K1 * lm.Z_poly(lp)
 
 
-def G_xc2(lp: LinearParams):
-    """Valve-2 position load compensation, eqs. 50 and 52 (printed with G1v and K1; uses G2v and K2)."""
+def G_xc2(lp: LinearParams, pump_area: float = 0.0):
+    """Valve-2 position load compensation, eqs. 50 and 52 (printed with G1v and K1; uses G2v and K2).
+
+    ``trunc2((A2 - A_p) s valve(s)) / (K_axv K2)``; ``pump_area`` as in :func:`G_xc1`
+    (the pump draws ``A_p dx/dt`` out of chamber 2; the valve drains only the rest,
+    and supplies when ``A_p > A2``).
+    """
     _, K2 = lm.flow_gains(lp)
-    return truncate(np.polymul([lp.A2, 0.0], lm.valve_poly(lp))) / (lp.K_axv * K2), np.array([1.0])
+    return truncate(np.polymul([lp.A2 - pump_area, 0.0], lm.valve_poly(lp))) / (lp.K_axv * K2), np.array([1.0])
 
 
 def G_pc2(lp: LinearParams):
-    """Valve-2 pressure load compensation, eqs. 49 and 51 (printed as G1p/G1v; uses G2p/G2v with K2)."""
+    """Valve-2 pressure load compensation, eqs. 49 and 51, compound-drive cut as :func:`G_pc1`: ``C_ce valve(s)/(K_axv K2)``."""
+    _, K2 = lm.flow_gains(lp)
+    return truncate(lp.C_ce * lm.valve_poly(lp)) / (lp.K_axv * K2), np.array([1.0])
+
+
+def G_pc2_paper(lp: LinearParams):
+    """The paper's G_pc2 = trunc2(G2p valve) / (K_axv K2 Z) (eqs. 49, 51; printed as G1p/G1v)."""
     _, K2 = lm.flow_gains(lp)
     return truncate(np.polymul(lm.G1p_poly(lp), lm.valve_poly(lp))), lp.K_axv * K2 * lm.Z_poly(lp)
 
@@ -90,11 +133,26 @@ def G_ff2(lp: LinearParams):
 def G_ff3(lp: LinearParams):
     """Pump-loop tracking compensation, eq. 67 (printed as 1/(G1p G1p)): 1/(G3v G3f) truncated.
 
-    ``trunc2(D3(s) (U/w)(s)) / (D_p (A1 V2 + A2 V1)/beta Z(s))``.
+    ``trunc2(D3(s) (U/w)(s)) / (D_p (A1 V2 + A2 V1)/beta Z(s))``: the drive voltage that
+    makes the pump deliver the flow the force trajectory needs, with the motor
+    unloaded (the paper neglects the pump's load torque).  The drive is in torque
+    mode, so the controller adds :func:`G_ff3_torque` on the pressure-difference
+    reference; together they are the feedforward of G_ff3.
     """
     return truncate(np.polymul(lm.D3_poly(lp), lm.inv_motor_series(lp))), _pump_gain(lp) * lm.Z_poly(lp)
 
 
-def compensator_tf(name: str, lp: LinearParams):
+def G_ff3_torque(lp: LinearParams):
+    """Load-torque part of G_ff3: ``D_p / (K_V K_t)`` volts per pascal of ``p1_ref - p2_ref``.
+
+    Eq. 4 with the pump's load torque ``T_L = D_p (p1 - p2)`` (neglected in eqs. 5, 58-60):
+    in torque mode a static force needs the current ``D_p (p1 - p2) / K_t``, i.e. the
+    drive voltage ``D_p dp / (K_V K_t)``.  Without it the force loop's integrator has
+    to build that torque, which is the tracking lag the PID baseline shows.
+    """
+    return np.array([lp.D_p / (lp.K_V * lp.K_t)]), np.array([1.0])
+
+
+def compensator_tf(name: str, lp: LinearParams, **kwargs):
     """``(num, den)`` of a compensator by name (one of :data:`COMPENSATORS`)."""
-    return globals()[name](lp)
+    return globals()[name](lp, **kwargs)

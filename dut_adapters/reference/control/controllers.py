@@ -14,7 +14,7 @@ Structure (paper Figs. 2, 6, 8, 10, 12, 13-15):
 
   ====== ====================================================
   pid    none
-  pt     G_ff3 (F_ref)
+  pt     G_ff3 (F_ref, and its load-torque part on p1_ref - p2_ref)
   vl     G_xc1, G_pc1, G_xc2, G_pc2
   pl     G_xc3
   vlpl   vl + pl
@@ -107,15 +107,21 @@ class PcdsController(Controller):
         self.linear_params = lp
         fc, zc = v["control.comp_filter_hz"], v["control.comp_filter_zeta"]
         self.comps: dict[str, FilteredLTI] = {}
+        # with the pump loop's G_xc3 active, the valves' G_xc1/G_xc2 supply only the rest of the volume change
+        self.pump_area = comp.pump_share_area(lp) if "G_xc3" in self.features else 0.0
         for f in self.features:
-            num, den = comp.compensator_tf(f, lp)
+            kw = {"pump_area": self.pump_area} if f in ("G_xc1", "G_xc2") else {}
+            num, den = comp.compensator_tf(f, lp, **kw)
             self.comps[f] = FilteredLTI(num, den, dt, fc, zc)
+        self._ff3_torque = FilteredLTI(*comp.G_ff3_torque(lp), dt, fc, zc) if "G_ff3" in self.features else None
         self.last: dict[str, float] = {}
         self.reset()
 
     def reset(self) -> None:
         for c in (self.pid_force, self.pid_p1, self.pid_p2, *self.comps.values()):
             c.reset()
+        if self._ff3_torque is not None:
+            self._ff3_torque.reset()
         self.last = {}
 
     def _c(self, name: str, u: float) -> float:
@@ -130,6 +136,11 @@ class PcdsController(Controller):
         F = self.A1 * m.p1_Pa - self.A2 * m.p2_Pa
         p1_ref, p2_ref, w = pressure_refs(m.force_ref_N, self.A1, self.A2, self.p_low, self.band_N)
         ff_drive = self._c("G_xc3", m.x_L_m) + self._c("G_ff3", m.force_ref_N)
+        if self._ff3_torque is not None:  # G_ff3's load-torque part (torque-mode drive), same scale and sign
+            y = self.scale["G_ff3"] * self._ff3_torque.update(p1_ref - p2_ref)
+            self.last["G_ff3"] += y
+            self.last["G_ff3_torque"] = y
+            ff_drive += y
         ff_v1 = self._c("G_xc1", m.x_L_m) - self._c("G_pc1", m.p2_Pa) + self._c("G_ff1", p1_ref)
         ff_v2 = -self._c("G_xc2", m.x_L_m) - self._c("G_pc2", m.p1_Pa) + self._c("G_ff2", p2_ref)
         drive = self.pid_force.update(m.force_ref_N, F, ff_drive)
