@@ -44,6 +44,9 @@ EXIT_OK, EXIT_CONFIG, EXIT_FAILED, EXIT_INTERNAL = 0, 2, 3, 4
 MODES = ("lockstep", "realtime")
 SUMMARY_NAME = "emulator.json"
 RECORDING_NAME = "recording.mcap"
+#: realtime mode: smaller recording batches, so that the writer thread never holds the GIL long
+#: (one batch is JSON-encoded in one C call, during which the loop cannot run)
+REALTIME_BATCH_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -503,13 +506,17 @@ def run(prep: _Prepared, stop_request=None) -> tuple[int, dict]:
                 "plant_params": prep.params.as_dict(), "bus": prep.bus.describe(),
                 "clock": "time.perf_counter_ns() - t0 (t0 = bus opened); ticks in lockstep: planned_ns = "
                          "simulated time, actual_ns = wall", "versions": _versions(),
-            }, plant.TRUTH_NAMES[1:])
+            }, plant.TRUTH_NAMES[1:], batch_seconds=REALTIME_BATCH_S if cfg.mode == "realtime" else 0.05)
             rec_info = {"path": str(rec_path)}
         endpoint = BusEndpoint(prep.bus, "plant")
         t0 = time.perf_counter_ns()
         link = PlantLink(endpoint, default_protocol(), recorder=recorder, t0_ns=t0)
         if cfg.mode == "realtime" and cfg.realtime_measures:
-            rt = apply_realtime(cpu=None if cfg.cpu == "none" else cfg.cpu)
+            import threading
+
+            # the recording writer shares the GIL with the loop: run it on the loop's CPU, just below it
+            helpers = [t for t in threading.enumerate() if t.name.startswith("RunRecorder")]
+            rt = apply_realtime(cpu=None if cfg.cpu == "none" else cfg.cpu, helper_threads=helpers)
         elif cfg.mode == "lockstep":
             import gc
             gc.collect()

@@ -167,6 +167,7 @@ class _Run:
         self.i_p2 = names.index("p2_Pa")
         link.sent_ns = log.sent_ns
         self.stop_request = StopRequest()
+        self.pending_command = -1
 
     # -------------------------------------------------------------- helpers
     def now(self) -> int:
@@ -207,27 +208,29 @@ class _Run:
             self.event("fault", {"step": step, "set": dict(kwargs)})
             self.fault_i += 1
 
-    def sample(self, step: int) -> object:
-        """Log and record the plant at t_step (before integrating step ``step``); returns the sensors."""
+    def sample(self, step: int, send: bool = True) -> None:
+        """Read the sensors at t_step (before integrating step ``step``), send them, then log and record.
+
+        The frames go out first: logging and recording happen while the DUT computes.
+        """
         plant = self.plant
         log = self.log
+        s = plant.sensor_voltages()
+        if send:
+            log.sent_ns[step] = self.link.send_step(step, s.p1_mV, s.p2_mV, s.ptank_mV, s.xL_mV,
+                                                    s.motor_speed_rpm, log.force_ref_N[step])
+        if self.pending_command >= 0:
+            self.record_command()
         tv = plant.truth_vector()
         log.force_N[step] = tv[self.i_force]
         log.p1_Pa[step] = tv[self.i_p1]
         log.p2_Pa[step] = tv[self.i_p2]
-        s = plant.sensor_voltages()
         rec = self.rec
         if rec is not None:
             t = log.t_s[step]
             rec.truth(step, t, tv[1:])
             rec.sensors(step, t, s.p1_mV, s.p2_mV, s.ptank_mV, s.xL_mV, s.motor_speed_rpm)
             rec.setpoint(step, t, log.force_ref_N[step], log.x_L_ref_m[step])
-        return s
-
-    def send(self, step: int, s) -> None:
-        log = self.log
-        log.sent_ns[step] = self.link.send_step(step, s.p1_mV, s.p2_mV, s.ptank_mV, s.xL_mV, s.motor_speed_rpm,
-                                                log.force_ref_N[step])
 
     def integrate(self, step: int, chosen) -> None:
         """Put the command chosen for ``step`` in the delay ring and integrate step ``step``."""
@@ -246,10 +249,19 @@ class _Run:
         log.valve2_V[step] = v2
         self.plant.step(drive, v1, v2, log.x_L_ref_m[step])
         log.steps_done = step + 1
-        if self.rec is not None:
+        self.pending_command = step  # recorded after the next frames went out (off the critical path)
+
+    def record_command(self) -> None:
+        step = self.pending_command
+        if step < 0:
+            return
+        self.pending_command = -1
+        rec = self.rec
+        if rec is not None:
+            log = self.log
             lat = log.latency_ns[step]
-            self.rec.command(step, log.t_s[step], drive, v1, v2,
-                             step if log.answered[step] else None, None if lat != lat else lat * 1e-3)
+            rec.command(step, log.t_s[step], log.drive_V[step], log.valve1_V[step], log.valve2_V[step],
+                        step if log.answered[step] else None, None if lat != lat else lat * 1e-3)
 
     # --------------------------------------------------------------- phases
     def startup(self) -> None:
@@ -290,8 +302,7 @@ class _Run:
         held = (0.0, 0.0, 0.0)
         for n in range(self.n):
             self.apply_faults(n)
-            s = self.sample(n)
-            self.send(n, s)
+            self.sample(n)
             sim_ns, wall = lc.wait()
             log.planned_ns[n] = wall - self.t0
             if rec is not None:
@@ -338,7 +349,7 @@ class _Run:
         if rec is not None:
             rec.tick(0, planned - t0, actual - t0, actual - planned, actual - planned > self.period_ns)
         self.apply_faults(0)
-        self.send(0, self.sample(0))
+        self.sample(0)
         for n in range(n_steps):
             planned, actual = sched.wait()  # tick n + 1
             link.drain()
@@ -363,11 +374,12 @@ class _Run:
                 rec.tick(m, planned - t0, actual - t0, late, late > self.period_ns)
             if m < n_steps:
                 self.apply_faults(m)
-                self.send(m, self.sample(m))
+                self.sample(m)
             self.periodic(m)
 
     def safe_stop(self, stop: _Stop, step: int) -> None:
         """Drive 0 V, valves 0 V (closed); tell the DUT; integrate a short tail; record why."""
+        self.record_command()
         out = self.out
         out.ok = False
         out.code = stop.code
@@ -389,7 +401,7 @@ class _Run:
         start = log.steps_done
         for k in range(start, start + tail):
             if k > start:
-                self.sample(k)
+                self.sample(k, send=False)
             try:
                 plant.step(0.0, 0.0, 0.0, log.x_L_ref_m[k])
             except ArithmeticError:
@@ -403,6 +415,7 @@ class _Run:
             link.send_status("safe_stop", step, reason)
 
     def finish(self) -> None:
+        self.record_command()
         self.out.ok = True
         link = self.link
         for i in range(END_REPEATS):
@@ -442,14 +455,18 @@ def run_loop(plant, link: PlantLink, condition, settings: LoopSettings, log: Ste
             else:
                 run.run_realtime()
         except _Stop as stop:
+            out.wall_end_ns = clock_ns()
             run.safe_stop(stop, log.steps_done)
             return out
         except ArithmeticError as err:  # the model diverged (ModelDivergedError)
+            out.wall_end_ns = clock_ns()
             run.safe_stop(_Stop("model_diverged", str(err)), log.steps_done)
             return out
+        out.wall_end_ns = clock_ns()  # the run's wall time ends with its last step, not the goodbye frames
         run.finish()
         return out
     finally:
-        out.wall_end_ns = clock_ns()
+        if not out.wall_end_ns:
+            out.wall_end_ns = clock_ns()
         if settings.progress:
             _progress(log.steps_done, log.n, log.steps_done * settings.period_s)
