@@ -258,7 +258,7 @@ def _verdict(th: Threshold | None, max_red: float | None, mean_red: float | None
         if red is None:
             why.append(f"{ix}-error reduction undefined (needs both runs' {ix} error)")
         elif red < lim:
-            why.append(f"{ix}-error reduction {red:.2f} % < {lim:g} % ({th.basis}: {th.source})")
+            why.append(f"{ix}-error reduction {red:.2f} % < {lim:g} % ({th.basis})")
     return not why, why
 
 
