@@ -42,8 +42,10 @@ def test_discrete_matches_continuous_below_filter_bandwidth(blocks, nominal, nam
     fl = np.array([0.5, 1.0, 2.0])
     g = b.cfreqresp(fl, with_filter=False)
     hdl = b.dfreqresp(fl)
+    r = fl / fc
+    lag_deg = np.degrees(np.arctan2(2 * nominal["control.comp_filter_zeta"] * r, 1 - r * r))  # the filter's own lag
     np.testing.assert_allclose(np.abs(hdl) / np.abs(g), 1.0, atol=0.01)
-    np.testing.assert_allclose(np.angle(hdl / g, deg=True), 0.0, atol=6.0)
+    assert np.all(np.abs(np.angle(hdl / g, deg=True)) <= 1.1 * lag_deg + 0.5)
 
 
 @pytest.mark.parametrize("name", ["G_xc1", "G_xc3", "G_ff3", "G_pc2"])

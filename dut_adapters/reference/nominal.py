@@ -55,7 +55,7 @@ KEYS = (
     # motor and drive (eqs. 1-5)
     Key("motor.L", 4e-3, "H", "armature inductance", min=_POS),
     Key("motor.R", 1.2, "ohm", "armature resistance", min=_POS),
-    Key("motor.J", 1.2e-3, "kg*m^2", "rotor + pump inertia", min=_POS),
+    Key("motor.J", 5e-5, "kg*m^2", "rotor + pump inertia", min=_POS),
     Key("motor.B_m", 2e-4, "N*m*s/rad", "motor viscous friction", min=0.0),
     Key("motor.K_c", 0.6, "V*s/rad", "back-EMF constant", min=_POS),
     Key("motor.K_t", 0.6, "N*m/A", "torque constant", min=_POS),
@@ -74,19 +74,19 @@ KEYS = (
     Key("sensors.position_gain_mV_per_m", 1e5, "mV/m", "loading-cylinder position sensor gain", min=_POS),
     Key("sensors.position_offset_mV", 5000.0, "mV", "position sensor output at x_L = 0"),
     # controller: pump force loop (PID)
-    Key("control.pump.kp", 2e-3, "V/N", "force-loop proportional gain", min=0.0),
-    Key("control.pump.ki", 2e-2, "V/(N*s)", "force-loop integral gain", min=0.0),
+    Key("control.pump.kp", 1.333e-3, "V/N", "force-loop proportional gain", min=0.0),
+    Key("control.pump.ki", 1.333e-2, "V/(N*s)", "force-loop integral gain", min=0.0),
     Key("control.pump.kd", 0.0, "V*s/N", "force-loop derivative gain (on the measurement)", min=0.0),
     Key("control.pump.d_filter_hz", 50.0, "Hz", "force-loop derivative filter corner", min=_POS),
     # controller: valve pressure loops (PID, same gains for both valves)
-    Key("control.valve.kp", 2e-6, "V/Pa", "pressure-loop proportional gain", min=0.0),
-    Key("control.valve.ki", 2e-5, "V/(Pa*s)", "pressure-loop integral gain", min=0.0),
+    Key("control.valve.kp", 5e-7, "V/Pa", "pressure-loop proportional gain", min=0.0),
+    Key("control.valve.ki", 1e-5, "V/(Pa*s)", "pressure-loop integral gain", min=0.0),
     Key("control.valve.kd", 0.0, "V*s/Pa", "pressure-loop derivative gain (on the measurement)", min=0.0),
     Key("control.valve.d_filter_hz", 50.0, "Hz", "pressure-loop derivative filter corner", min=_POS),
     # controller: common
     Key("control.aw_gain", 1.0, "", "anti-windup back-calculation gain (times ki / kp)", min=0.0),
     Key("control.blend_band_N", 100.0, "N", "force band over which the high/low chamber roles blend", min=_POS),
-    Key("control.comp_filter_hz", 40.0, "Hz", "bandwidth of the compensators' filtered differentiators", min=_POS),
+    Key("control.comp_filter_hz", 20.0, "Hz", "bandwidth of the compensators' filtered differentiators", min=_POS),
     Key("control.comp_filter_zeta", 0.7071067811865476, "", "damping of the compensators' 2nd-order filter", min=_POS),
     Key("control.u_max_V", 10.0, "V", "command saturation", min=_POS, max=10.0),
 )
