@@ -8,6 +8,7 @@ a P force loop on the drive (force estimated from the pressure voltages with
 ``--p-gain-mV-per-Pa``/``--p-offset-mV`` and the areas ``--a1/--a2``).
 
 ``--silent-after N``: stop answering (but keep the heartbeat) from step N on.
+``--heartbeat-stop-after N``: stop the heartbeat (but keep answering) from step N on.
 ``--no-ready``: never leave state init.  ``--fault-at N``: report state fault
 from step N.  ``--report FILE``: on exit write JSON frame counts
 (received/lost/... per message, sent per message) and the steps answered.
@@ -39,6 +40,7 @@ def main() -> int:
     ap.add_argument("--a2", type=float, default=3.369e-4)
     ap.add_argument("--silent-after", type=int, default=None)
     ap.add_argument("--fault-at", type=int, default=None)
+    ap.add_argument("--heartbeat-stop-after", type=int, default=None, help="no heartbeat once N steps answered")
     ap.add_argument("--no-ready", action="store_true")
     ap.add_argument("--report", default=None)
     ap.add_argument("--max-wall-s", type=float, default=120.0)
@@ -68,7 +70,8 @@ def main() -> int:
     t_start = time.monotonic()
     while not stop["flag"] and time.monotonic() - t_start < args.max_wall_s:
         now = time.monotonic()
-        if now - last_hb >= 0.02:
+        hb_on = args.heartbeat_stop_after is None or answered < args.heartbeat_stop_after
+        if hb_on and now - last_hb >= 0.02:
             ep.send(proto.can_message("DutHeartbeat", {"State": state, "FaultCode": fault,
                                                        "Uptime": int((now - t_start) * 1000)}, hb_counter))
             hb_counter = (hb_counter + 1) & 15

@@ -173,6 +173,27 @@ def test_dut_fault_heartbeat_stops_the_run(tmp_path):
     assert any(e["kind"] == "dut_state" and e["to"] == "fault" for e in s["events"])
 
 
+def test_lost_heartbeat_stops_the_run(tmp_path):
+    code, s, _, _, err = run_pair(
+        tmp_path, ["--condition", "table1-1", "--duration", "60", "--heartbeat-timeout-s", "0.2", "--no-record"],
+        ["--heartbeat-stop-after", "100"])
+    assert code == 3, err
+    assert s["safe_stop"]["reason"] == "heartbeat_timeout"
+    assert 100 <= s["safe_stop"]["step"] < 60000
+    assert "no DutHeartbeat for" in s["reason"]
+
+
+def test_scheduled_actuator_fault_is_applied_and_reported(tmp_path):
+    spec = {"condition": "table1-1", "duration_s": 0.3,
+            "faults": [{"at_s": 0.1, "valve1_stuck_at": 0.5}, {"at_s": 0.2}]}
+    path = tmp_path / "spec.json"
+    path.write_text(json.dumps(spec))
+    code, s, _, _, err = run_pair(tmp_path, ["--spec", str(path), "--no-record"], [])
+    assert code == 0, err
+    faults = [e for e in s["events"] if e["kind"] == "fault"]
+    assert [(f["step"], f["set"]) for f in faults] == [(100, {"valve1_stuck_at": 0.5}), (200, {})]
+
+
 def test_realtime_run_reports_sane_timing(tmp_path):
     code, s, dut, _, err = run_pair(tmp_path, ["--condition", "table1-1", "--duration", "2", "--mode", "realtime",
                                                "--command-timeout-periods", "1000"], ["--kp", "0.002"])
