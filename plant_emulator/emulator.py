@@ -474,7 +474,13 @@ def run(prep: _Prepared, stop_request=None) -> tuple[int, dict]:
     cfg = prep.cfg
     cond = prep.condition
     # Build the plant once to compile/load the model, then the real one (fresh state and noise stream).
-    Plant(prep.params, cfg.period_s, prep.seed).step(0.0, 0.0, 0.0, 0.0)
+    warm = Plant(prep.params, cfg.period_s, prep.seed)
+    warm.step(0.0, 0.0, 0.0, 0.0)
+    for step, kwargs in prep.faults:  # fault values the plant rejects are configuration errors, found now
+        try:
+            warm.set_actuator_fault(**kwargs)
+        except ConfigError as err:
+            raise ConfigError(f"condition {cond.id}: fault at step {step} {kwargs}: {err}") from err
     plant = Plant(prep.params, cfg.period_s, prep.seed)
     x0 = float(cond.x_L_ref_m(np.zeros(1))[0])
     plant.reset(x_L0_m=x0)

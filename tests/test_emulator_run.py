@@ -275,3 +275,14 @@ def test_configuration_errors_exit_2_and_write_no_recording(tmp_path, args, need
     assert needle in err
     assert s["ok"] is False and s["reason_code"] == "config_error"
     assert not (run_dir / "recording.mcap").exists()
+
+
+def test_fault_value_the_plant_rejects_is_a_configuration_error(tmp_path):
+    path = tmp_path / "spec.json"
+    path.write_text(json.dumps({"condition": "table1-1", "duration_s": 0.2,
+                                "faults": [{"at_s": 0.1, "valve1_stuck_at": 5.0}]}))
+    code, s, _, run_dir, err = run_pair(tmp_path, ["--spec", str(path)], None)
+    assert code == 2
+    assert "valve1_stuck_at" in err and "[-1, 1]" in err
+    assert s["reason_code"] == "config_error"
+    assert not (run_dir / "recording.mcap").exists()
