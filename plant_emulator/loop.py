@@ -323,8 +323,7 @@ class _Run:
                     msg = recv(min(deadline - now, hb_ns) * 1e-9)
                 if msg is not None:
                     handle(msg)
-                else:
-                    self.check_dut(clock())
+                self.check_dut(now)  # a fault heartbeat or a stop request ends the wait at once
             log.answered[n] = True
             log.latency_ns[n] = link.answer_ns - log.sent_ns[n]
             held = link.answer_cmd
