@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from hil.kernel.conditions import PAPER_CONDITION_IDS
-from hil.orchestration.campaign import CONTROLLERS, run_paper_campaign
+from hil.orchestration.campaign import CONTROLLERS, default_jobs, run_paper_campaign
 
 
 def _csv(text: str) -> list[str]:
@@ -46,7 +46,7 @@ def measure(out: Path, jobs: int, args: argparse.Namespace) -> tuple[float, floa
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--jobs", type=int, default=None, help="runs at a time (default: the campaign's own default)")
     p.add_argument("--compare-jobs", type=_csv, default=None, metavar="J,J,...")
     p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     p.add_argument("--duration", type=float, default=None)
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="keep the runs here (default: a temporary directory)")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
-    jobs_list = [int(j) for j in args.compare_jobs] if args.compare_jobs else [args.jobs]
+    jobs_list = [int(j) for j in args.compare_jobs] if args.compare_jobs else [args.jobs or default_jobs(args.mode)]
     with tempfile.TemporaryDirectory(prefix="hil-campaign-speed-") as tmp:
         base = Path(args.out) if args.out else Path(tmp)
         for jobs in jobs_list:

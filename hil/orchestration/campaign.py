@@ -562,6 +562,18 @@ def make_cells(conditions: Sequence[str | Condition], controllers: Sequence[str]
     return cells
 
 
+def default_jobs(mode: str) -> int:
+    """Runs at a time: 1 in realtime (runs would disturb each other's timing), else min(2, cores).
+
+    Measured on the 2-core CI machine (benchmarks/campaign_speed.py --compare-jobs 1,2,
+    whole paper campaign, lockstep): 279 s with 1 job, 197 s with 2 (docs/campaigns.md).
+    A lockstep run keeps about one core busy (emulator and DUT hand each step to each other).
+    """
+    if mode == "realtime":
+        return 1
+    return max(1, min(2, os.cpu_count() or 1))
+
+
 @dataclass
 class CampaignResult:
     """What :func:`run_paper_campaign` made."""
@@ -589,16 +601,20 @@ def run_paper_campaign(out_dir: str | os.PathLike,
                        plant_overrides: Mapping[str, Any] | None = None,
                        nominal_overrides: Mapping[str, Any] | None = None,
                        progress: bool = True, *,
-                       duration_s: float | None = None, seed: int = 0, jobs: int = 1,
+                       duration_s: float | None = None, seed: int = 0, jobs: int | None = None,
                        dut_cmd: Sequence[str] | None = None,
                        thresholds: Thresholds | str | os.PathLike | None = None,
                        conditions_files: Sequence[str] = (), report: bool = True,
                        make_rrds: bool = True, stream=None) -> CampaignResult:
     """Run the paper campaign into ``out_dir``; print the table; write paper_table.json and the report.
 
-    ``out_dir/runs/<condition>-<controller>/...`` holds the run directories,
+    ``out_dir/runs/<condition>-<controller>-...`` holds the run directories,
     ``out_dir/paper_table.json`` the rows, ``out_dir/report/index.html`` the report.
+    ``jobs=None`` picks :func:`default_jobs` (2 in lockstep on 2+ cores, 1 in realtime).
     """
+    jobs = default_jobs(mode) if jobs is None else int(jobs)
+    if jobs < 1:
+        raise ConfigError(f"campaign jobs = {jobs!r}: must be >= 1")
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     th = thresholds if isinstance(thresholds, Thresholds) else load_thresholds(thresholds)
@@ -679,8 +695,9 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="run length override for every condition, s (shorter for quick checks)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (default 0)")
-    parser.add_argument("--jobs", "-j", type=int, default=1,
-                        help="runs in parallel (default 1; see docs/campaigns.md for the measurement)")
+    parser.add_argument("--jobs", "-j", type=int, default=None,
+                        help="runs at a time (default: 2 in lockstep on 2+ cores, 1 in realtime; "
+                        "see docs/campaigns.md for the measurement)")
     parser.add_argument("--plant-set", type=_kv, action="append", default=[], metavar="KEY=VALUE",
                         help="plant parameter override for every run (repeatable)")
     parser.add_argument("--nominal-set", type=_kv, action="append", default=[], metavar="KEY=VALUE",
@@ -700,7 +717,7 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
 
 def run_from_args(args: argparse.Namespace) -> int:
     """Run a parsed ``hil campaign`` command; exit status 0 all passed, 1 a run or threshold failed, 2 config error."""
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         print(f"hil campaign: --jobs {args.jobs}: must be >= 1", file=sys.stderr)
         return 2
     if args.dut_cmd is not None and not args.dut_cmd:
