@@ -409,6 +409,11 @@ def summarize(prep: _Prepared, log, out, link, plant, rt: dict | None, recording
     sim_s = k * cfg.period_s
     lateness = log.lateness_ns[: k + 1] if cfg.mode == "realtime" else np.zeros(0)
     pmin, pmax = metrics.finite_min_max(log.p1_Pa[:k], log.p2_Pa[:k])
+    # the force as the DUT could compute it: sensor voltages through the plant's own (true) calibration
+    pv = prep.params
+    gain, offset = pv["sensors.p_gain"], pv["sensors.p_offset"]
+    f_sensor = (pv["cylinder.A1"] * (log.p1_mV[:k] - offset) - pv["cylinder.A2"] * (log.p2_mV[:k] - offset)) / gain
+    fs = metrics.force_error_stats(log.t_s[:k], log.force_ref_N[:k], f_sensor, cond.settle_s)
     answered = int(np.count_nonzero(log.answered[:k]))
     reason = None if out.ok else f"{out.code}: {out.text}"
     return {
@@ -433,6 +438,7 @@ def summarize(prep: _Prepared, log, out, link, plant, rt: dict | None, recording
         "mean_force_error_N": fe["mean_N"],
         "rms_force_error_N": fe["rms_N"],
         "metrics_window": {"from_s": cond.settle_s, "samples": fe["n"], "nonfinite": fe["nonfinite"]},
+        "sensor_force_error_N": {"max": fs["max_N"], "mean": fs["mean_N"], "rms": fs["rms_N"]},
         "timing": {
             "period_s": cfg.period_s,
             "lateness_us": metrics.lateness_stats_us(lateness) if cfg.mode == "realtime" else None,

@@ -70,6 +70,8 @@ class StepLog:
         self.force_N = np.full(n, np.nan)  # true force at t_n (start of step n)
         self.p1_Pa = np.full(n, np.nan)
         self.p2_Pa = np.full(n, np.nan)
+        self.p1_mV = np.full(n, np.nan)  # pressure sensor voltages sent in step n
+        self.p2_mV = np.full(n, np.nan)
         self.drive_V = np.zeros(n)  # commands applied over [t_n, t_n + T]
         self.valve1_V = np.zeros(n)
         self.valve2_V = np.zeros(n)
@@ -225,6 +227,8 @@ class _Run:
         log.force_N[step] = tv[self.i_force]
         log.p1_Pa[step] = tv[self.i_p1]
         log.p2_Pa[step] = tv[self.i_p2]
+        log.p1_mV[step] = s.p1_mV
+        log.p2_mV[step] = s.p2_mV
         rec = self.rec
         if rec is not None:
             t = log.t_s[step]

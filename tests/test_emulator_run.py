@@ -92,6 +92,8 @@ def test_lockstep_answers_every_step_and_frame_counts_agree(tmp_path):
     lat = s["timing"]["command_latency_us"]
     assert lat["n"] == N and 0 < lat["p50"] <= lat["p99"] <= lat["max"]
     assert s["max_force_error_N"] is not None and s["mean_force_error_N"] <= s["max_force_error_N"]
+    sf = s["sensor_force_error_N"]
+    assert sf["mean"] <= sf["max"] and sf["max"] == pytest.approx(s["max_force_error_N"], rel=0.2, abs=20.0)
     assert s["pressure_min_Pa"] > 0 and s["pressure_max_Pa"] >= s["pressure_min_Pa"]
     assert set(s["actuators"]) >= {"drive_saturated", "drive_nonfinite"}
     assert s["plant_params"]["cylinder.A1"] > 0
