@@ -8,6 +8,8 @@ Options (group ``hil campaigns``; see docs/campaigns.md)
                                 only the baselines and the cells with a threshold
     ``--campaign-table FILE``   where the session's ours-beside-paper JSON goes
                                 (default ``<hil-out>/paper_table.json``)
+    ``--campaign-jobs N``       run the selected cells up front, N at a time (default
+                                2 in lockstep on 2+ cores, 1 in realtime = one by one)
     ``--fuzz-duration S``       run length of each fuzz run (default by profile:
                                 ci 2.5 s, nightly 4 s; env ``HIL_FUZZ_DURATION_S``)
 
@@ -73,6 +75,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--campaign-table", default=None, metavar="FILE",
                     help="write the session's ours-beside-paper table JSON here "
                          "(default <hil-out>/paper_table.json)")
+    group.addoption("--campaign-jobs", type=int, default=None, metavar="N",
+                    help="paper campaign: cells run up front N at a time (default 2 in lockstep on 2+ cores, "
+                         "1 = each test runs its own cells)")
     group.addoption("--fuzz-duration", type=_positive, default=None, metavar="S",
                     help="run length of each fuzz run, s (default by hypothesis profile)")
 
@@ -99,6 +104,7 @@ class CampaignSession:
         self.duration_s = config.getoption("--campaign-duration", None) or (float(env) if env else None)
         self.thresholds = load_thresholds()
         self.cells: dict[tuple[str, str], object] = {}
+        self._prefetched = False
 
     def run(self, condition: str, controller: str, **extra):
         """Run (once per session) one cell of the paper campaign; returns its CellRun."""
@@ -114,6 +120,40 @@ class CampaignSession:
         if not extra:
             self.cells[key] = cell
         return cell
+
+    def prefetch(self, items, cells_option: str = "all") -> None:
+        """Run every paper cell the session's collected tests will ask for, ``jobs`` at a time, once.
+
+        Lockstep results do not depend on timing, so running the cells up front
+        in parallel (``--campaign-jobs``, default 2 in lockstep on 2+ cores) changes
+        no number; each test then only judges its cell.
+        """
+        if self._prefetched:
+            return
+        self._prefetched = True
+        from hil.orchestration.campaign import default_jobs, make_cells, run_cells
+
+        wanted: list[tuple[str, str]] = []
+        for item in items:
+            params = getattr(getattr(item, "callspec", None), "params", {})
+            if getattr(item, "originalname", None) != "test_paper_cell" or "condition" not in params:
+                continue
+            cond, ctrl = params["condition"], params["controller"]
+            if (cells_option == "asserted" and ctrl != self.thresholds.baseline
+                    and self.thresholds.get(cond, ctrl) is None):
+                ctrl = self.thresholds.baseline
+            for key in ((cond, self.thresholds.baseline), (cond, ctrl)):
+                if key not in wanted and key not in self.cells:
+                    wanted.append(key)
+        jobs = self.config.getoption("--campaign-jobs", None) or default_jobs(self.mode)
+        if len(wanted) < 2 or jobs < 2:
+            return  # nothing to gain: the tests run their cells one by one
+        specs = []
+        for cond, ctrl in wanted:
+            specs += [c for c in make_cells([cond], [ctrl], self.out, mode=self.mode, duration_s=self.duration_s,
+                                            baseline=self.thresholds.baseline) if c.controller == ctrl]
+        for spec, cell in zip(specs, run_cells(specs, jobs=jobs, progress=False)):
+            self.cells[(spec.condition_id, spec.controller)] = cell
 
     def rows(self) -> list[dict]:
         from hil.kernel.conditions import PAPER_CONDITION_IDS

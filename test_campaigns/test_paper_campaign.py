@@ -109,6 +109,7 @@ def test_paper_cell(condition, controller, campaign, hil_record_run, request):
             and request.config.getoption("--campaign-cells") == "asserted"):
         pytest.skip(f"{condition}/{controller}: no threshold (--campaign-cells=asserted)")
     get_condition(condition)  # a ConfigError here names the bad id
+    campaign.prefetch(request.session.items, request.config.getoption("--campaign-cells"))
     base = campaign.run(condition, baseline)
     if base.run_dir is not None:
         hil_record_run(base.run_dir)
