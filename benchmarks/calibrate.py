@@ -78,6 +78,7 @@ def nominal_from_plant(params) -> dict[str, float]:
         "motor.R": v["motor.R"],
         "motor.J": v["motor.J"],
         "motor.B_m": v["motor.B"],
+        "motor.T_c": v["motor.T_c"],
         "motor.K_c": v["motor.Ke"],
         "motor.K_t": v["motor.Kt"],
         "motor.K_PI": v["drive.Kp_i"],

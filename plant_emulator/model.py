@@ -142,12 +142,13 @@ _AUX_SCALARS = (
     "armature_voltage_V", "motor_torque_Nm", "pump_torque_Nm",
     "load_valve_cmd_V",  # the rig controller's output
     "net_flow_chamber1_m3_s", "net_flow_chamber2_m3_s",
+    "motor_friction_Nm",  # Coulomb torque of motor + pump, T_c tanh(w / w_c), opposing w
 )  # fmt: skip
 AUX_NAMES = _AUX_SCALARS + tuple(f"q_{q}_m3_s" for q in FLOW_NAMES)
 NA = len(AUX_NAMES)
 (
     A_P1, A_P2, A_PT, A_PLA, A_PLB, A_V1, A_V2, A_VLA, A_VLB, A_FORCE, A_FLINK, A_FLH,
-    A_FRIC, A_STOPP, A_STOPL, A_IREF, A_UARM, A_TE, A_TP, A_ULV, A_QNET1, A_QNET2,
+    A_FRIC, A_STOPP, A_STOPL, A_IREF, A_UARM, A_TE, A_TP, A_ULV, A_QNET1, A_QNET2, A_TFRIC,
 ) = range(len(_AUX_SCALARS))  # fmt: skip
 A_Q0 = len(_AUX_SCALARS)
 
@@ -163,6 +164,7 @@ PVEC_NAMES = (
     "omega_v", "zeta_v", "x_max_v", "Kd_v", "p_s", "p_0", "p_cr_v",
     "m_L", "B_cL", "F_fL", "V_dL", "C_imL", "p_sL", "p_reliefL",
     "omega_L", "zeta_L", "x_max_L", "Kd_L", "Kp_L", "Ki_L", "Kff_L",
+    "T_c", "w_c",
 )  # fmt: skip
 NP = len(PVEC_NAMES)
 (
@@ -176,6 +178,7 @@ NP = len(PVEC_NAMES)
     P_WV, P_ZV, P_XMAXV, P_KDV, P_PS, P_P0, P_PCRV,
     P_ML, P_BCL, P_FFL, P_VDL, P_CIML, P_PSL, P_PRELL,
     P_WL, P_ZL, P_XMAXL, P_KDL, P_KPL, P_KIL, P_KFFL,
+    P_TC, P_WC,
 ) = range(NP)  # fmt: skip
 
 #: Full-scale command voltage of drive and valves (+-10 V).
@@ -215,6 +218,7 @@ def pack_params(params: PlantParams) -> np.ndarray:
         "omega_L": v["loading.omega"], "zeta_L": v["loading.zeta"], "x_max_L": v["loading.x_max"],
         "Kd_L": v["valve.Cd"] * v["loading.W"] * kd_root,
         "Kp_L": v["loading.Kp"], "Ki_L": v["loading.Ki"], "Kff_L": v["loading.Kff"],
+        "T_c": v["motor.T_c"], "w_c": v["motor.w_c"],
     }  # fmt: skip
     return np.array([float(table[n]) for n in PVEC_NAMES], dtype=np.float64)
 
@@ -345,7 +349,10 @@ def evaluate(x: np.ndarray, u: np.ndarray, p: np.ndarray, dx: np.ndarray, aux: n
     dx[X_I] = (u_arm - p[P_R] * i - p[P_KE] * w) / p[P_L]  # eqs. 1-2
     t_e = p[P_KT] * i  # eq. 3
     t_pump = p[P_DP] * (p1 - p2)
-    dx[X_W] = (t_e - p[P_BM] * w - t_pump) / p[P_J]  # eq. 4
+    # Coulomb (breakaway) torque of motor bearings, shaft seal and pump gears, tanh-smoothed
+    # over w_c like the seal friction (not in the paper's eq. 4, which has only B w)
+    t_fric = p[P_TC] * math.tanh(w / p[P_WC])
+    dx[X_W] = (t_e - p[P_BM] * w - t_fric - t_pump) / p[P_J]  # eq. 4 + Coulomb torque
     dx[X_TH] = w
 
     # ---- bypass servo valves, 2nd-order spool (eq. 17); stroke limited in the flow law
@@ -455,6 +462,7 @@ def evaluate(x: np.ndarray, u: np.ndarray, p: np.ndarray, dx: np.ndarray, aux: n
     aux[A_ULV] = u_lv
     aux[A_QNET1] = qn1
     aux[A_QNET2] = qn2
+    aux[A_TFRIC] = t_fric
 
 
 @njit(cache=True)

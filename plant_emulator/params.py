@@ -52,6 +52,8 @@ PLANT_SCHEMA = Schema(
         _k("motor.L", "H", 1e-5, 0.1, "armature inductance (eq. 1 L)"),
         _k("motor.J", "kg*m^2", 1e-5, 0.1, "inertia of motor + pump on the shaft (eq. 4 J)"),
         _k("motor.B", "N*m*s/rad", 0.0, 0.1, "viscous friction of motor and pump (eq. 4 B_p)"),
+        _k("motor.T_c", "N*m", 0.0, 5.0, "Coulomb (breakaway) friction torque of motor and pump on the shaft (added to eq. 4)"),
+        _k("motor.w_c", "rad/s", 0.01, 100.0, "speed scale of the tanh-smoothed Coulomb torque"),
         _k("motor.i_max", "A", 0.1, 200.0, "drive current limit"),
         _k("motor.U_bus", "V", 12.0, 1000.0, "drive DC bus voltage (armature voltage limit)"),
         _k("motor.w_max", "rad/s", 1.0, 2000.0, "drive speed limit"),

@@ -182,3 +182,28 @@ def test_steady_start_removes_offset_transient(nominal):
     for name in ("G_xc1", "G_xc2", "G_xc3"):
         num, den = comp.compensator_tf(name, lp)
         assert c.last[name] == pytest.approx(num[-1] / den[-1] * 0.01, abs=1e-9)
+
+
+def test_G_xc3_coulomb_term_is_Tc_tanh_of_the_expected_pump_speed():
+    """pl with nominal motor.T_c > 0 adds T_c tanh(A_p v / (D_p w_s)) / (K_V K_t) to the drive; T_c = 0 is the paper's G_xc3."""
+    import math as _m
+
+    from dut_adapters.reference.control import Measurements, make_controller
+    from dut_adapters.reference.control import compensators as _comp
+    from dut_adapters.reference.nominal import load_nominal_params
+
+    nom = load_nominal_params(overrides={"motor.T_c": 0.2})
+    paper = load_nominal_params(overrides={"motor.T_c": 0.0})
+    v_L = 0.01  # m/s, steady ramp of x_L
+    outs = []
+    for n in (nom, paper):
+        ctl = make_controller("pl", n, 1e-3)
+        for k in range(400):
+            t = k * 1e-3
+            cmd = ctl.update(Measurements(t, 0.0, 5e5, 5e5, 5e5, v_L * t, 0.0))
+        outs.append(ctl.last["G_xc3"])
+    lp = nom.linear()
+    a_p = _comp.pump_share_area(lp)
+    expected = 0.2 * _m.tanh(a_p * v_L / lp.D_p / nom["control.friction_w_rad_s"]) / (lp.K_V * lp.K_t)
+    assert outs[0] - outs[1] == pytest.approx(expected, rel=1e-3)
+    assert make_controller("pl", paper, 1e-3)._xc3_fric is None

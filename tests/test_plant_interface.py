@@ -93,7 +93,9 @@ def test_sensor_noise_is_seeded_and_has_the_set_sigma(params):
 def test_encoder_speed_is_quantised_and_tracks_true_speed(params):
     plant = Plant(params)
     for _ in range(300):
-        plant.step(1.0, 0.0, -10.0, 0.0)  # valve 2 drains the rod side: the pump turns freely
+        # valve 1 drains the rodless side the pump delivers into, the check valve refills the rod
+        # side from the tank: the pump circulates tank -> return and turns against its Coulomb torque
+        plant.step(1.0, -10.0, 0.0, 0.0)
     r = plant.sensor_voltages()
     true_rpm = plant.truth()["motor_speed_rpm"]
     quantum = 60.0 / (params.encoder.counts_per_rev * 1e-3)

@@ -71,7 +71,11 @@ def test_positive_drive_pressurises_rodless_chamber(params):
 # --------------------------------------------------------------------------- stall
 @pytest.mark.parametrize("current_A", [2.0, 5.0])
 def test_stall_pressure_difference_equals_torque_over_displacement(params, current_A):
-    """Blocked piston: D_p (p1 - p2) = K_t i - B w (eq. 4 at rest); w is the leakage make-up speed."""
+    """Blocked piston: D_p (p1 - p2) = K_t i - B w - T_c tanh(w/w_c) (eq. 4 + Coulomb torque at rest).
+
+    w is the leakage make-up speed; the pump keeps turning that slowly, so the Coulomb
+    torque of that speed is lost from the stall torque.
+    """
     x, u, p = _blocked(Plant(params))
     u[m.U_IREF] = current_A
     aux = _run_model(x, u, p, 0.5)
@@ -79,8 +83,11 @@ def test_stall_pressure_difference_equals_torque_over_displacement(params, curre
     w = x[m.X_W]
     torque = params.motor.Kt * x[m.X_I]
     assert x[m.X_I] == pytest.approx(current_A, rel=1e-4)
-    assert dp == pytest.approx((torque - params.motor.B * w) / params.pump.D_p, rel=2e-3)
-    assert dp == pytest.approx(params.motor.Kt * current_A / params.pump.D_p, rel=1e-2)
+    t_fric = params.motor.T_c * math.tanh(w / params.motor.w_c)
+    assert aux[m.A_TFRIC] == pytest.approx(t_fric, rel=1e-9)
+    assert w > 0.0 and t_fric > 0.0  # the friction opposes the (slow) forward turning
+    assert dp == pytest.approx((torque - params.motor.B * w - t_fric) / params.pump.D_p, rel=2e-3)
+    assert dp == pytest.approx((params.motor.Kt * current_A - t_fric) / params.pump.D_p, rel=1e-2)
     # the remaining speed is what the leakage draws (eqs. 6-10, 21): D_p w = sum of leaks out of chamber 1
     q = aux[m.A_Q0 :]
     leaks = q[1] + q[2] + q[4]
@@ -90,13 +97,61 @@ def test_stall_pressure_difference_equals_torque_over_displacement(params, curre
     assert q[6] > 0.0
 
 
+def _free_shaft_speed(params, torque_Nm):
+    """Steady speed of the shaft alone: K_t i = B w + T_c tanh(w / w_c) (eq. 4 + Coulomb, no pump load)."""
+    from scipy.optimize import brentq
+
+    b, tc, wc = params.motor.B, params.motor.T_c, params.motor.w_c
+    return brentq(lambda w: b * w + tc * math.tanh(w / wc) - torque_Nm, 0.0, 1e4, xtol=1e-12)
+
+
+@pytest.mark.parametrize("torque_over_Tc", [0.5, 1.15])
+def test_coulomb_torque_breakaway_of_the_shaft(params, torque_over_Tc):
+    """With the pump decoupled (D_p = 0), a drive torque below T_c only creeps; above it the shaft runs.
+
+    Steady state of eq. 4 with the Coulomb torque: K_t i = B w + T_c tanh(w / w_c).
+    """
+    assert params.motor.T_c > 0.0
+    x, u, p = Plant(params).state, Plant(params).inputs, Plant(params).param_vector
+    p[m.P_DP] = 0.0
+    torque = torque_over_Tc * params.motor.T_c
+    u[m.U_IREF] = torque / params.motor.Kt
+    aux = _run_model(x, u, p, 6.0)  # slowest mode: J/B = 0.25 s, with the current loop against the back-EMF
+    w = x[m.X_W]
+    assert w == pytest.approx(_free_shaft_speed(params, torque), rel=1e-3)
+    assert aux[m.A_TFRIC] == pytest.approx(params.motor.T_c * math.tanh(w / params.motor.w_c), rel=1e-9)
+    if torque_over_Tc < 1.0:
+        # creep inside the smoothing band: below w_c atanh(T / T_c), the viscous term only slows it more
+        assert 0.0 < w < params.motor.w_c * math.atanh(torque_over_Tc)
+    else:
+        # breaks away: the torque above T_c goes into the viscous friction, (T - T_c)/B to 0.1 %
+        assert w > 50.0 * params.motor.w_c
+        assert w == pytest.approx((torque - params.motor.T_c) / params.motor.B, rel=2e-3)
+
+
+def test_coulomb_torque_dissipates_on_reversal(params):
+    """Reversing the drive: the friction torque changes sign with the speed and only takes energy out."""
+    x, u, p = Plant(params).state, Plant(params).inputs, Plant(params).param_vector
+    p[m.P_DP] = 0.0
+    work = np.zeros((5, m.NX))
+    aux = np.zeros(m.NA)
+    power = []
+    for k in range(2000):  # 2 s, drive torque +-1.15 T_c square wave at 1 Hz
+        u[m.U_IREF] = (1.15 if (k // 500) % 2 == 0 else -1.15) * params.motor.T_c / params.motor.Kt
+        assert m.advance(x, u, p, 1e-4, 10, work, aux)
+        power.append(aux[m.A_TFRIC] * x[m.X_W])
+        assert aux[m.A_TFRIC] * x[m.X_W] >= 0.0  # friction opposes the motion at every sample
+    assert sum(power) * 1e-3 > 0.0  # energy dissipated by the Coulomb torque, J
+
+
 def test_torque_limit_fault_limits_stall_pressure(params):
     plant = Plant(params)
     plant.set_actuator_fault(drive_torque_limit_Nm=0.6)
     x, u, p = _blocked(plant)
     u[m.U_IREF] = 8.0
     aux = _run_model(x, u, p, 0.3)
-    assert aux[m.A_P1] - aux[m.A_P2] == pytest.approx(0.6 / params.pump.D_p, rel=1e-2)
+    # the limited torque holds the pressure difference and the Coulomb torque of the leakage make-up speed
+    assert aux[m.A_P1] - aux[m.A_P2] == pytest.approx((0.6 - aux[m.A_TFRIC]) / params.pump.D_p, rel=1e-2)
 
 
 # --------------------------------------------------------------------------- build-up

@@ -42,7 +42,7 @@ KEYS = (
     Key("load.B_p", 2000.0, "N*s/m", "viscous damping of load and cylinder", min=0.0),
     Key("load.K", 5e6, "N/m", "load stiffness (loading rig position servo)", min=_POS),
     # pump (eqs. 6-10)
-    Key("pump.D_p", 3.183e-7, "m^3/rad", "gear pump displacement", min=_POS),
+    Key("pump.D_p", 4.775e-7, "m^3/rad", "gear pump displacement", min=_POS),
     Key("pump.C_ip", 1e-12, "m^3/(s*Pa)", "pump internal (cross-port) leakage coefficient", min=0.0),
     # valves (eqs. 17-20)
     Key("valve.K_axv", 5e-5, "m/V", "spool stroke per command volt (K_a K_xv)", min=_POS),
@@ -57,6 +57,7 @@ KEYS = (
     Key("motor.R", 1.2, "ohm", "armature resistance", min=_POS),
     Key("motor.J", 5e-5, "kg*m^2", "rotor + pump inertia", min=_POS),
     Key("motor.B_m", 2e-4, "N*m*s/rad", "motor viscous friction", min=0.0),
+    Key("motor.T_c", 0.0, "N*m", "Coulomb torque of motor + pump (0: G_xc3 as in the paper, no friction term)", min=0.0),
     Key("motor.K_c", 0.6, "V*s/rad", "back-EMF constant", min=_POS),
     Key("motor.K_t", 0.6, "N*m/A", "torque constant", min=_POS),
     Key("motor.K_PI", 20.0, "V/A", "current-loop proportional gain", min=_POS),
@@ -74,8 +75,8 @@ KEYS = (
     Key("sensors.position_gain_mV_per_m", 1e5, "mV/m", "loading-cylinder position sensor gain", min=_POS),
     Key("sensors.position_offset_mV", 5000.0, "mV", "position sensor output at x_L = 0"),
     # controller: pump force loop (PID)
-    Key("control.pump.kp", 1.333e-3, "V/N", "force-loop proportional gain", min=0.0),
-    Key("control.pump.ki", 1.333e-2, "V/(N*s)", "force-loop integral gain", min=0.0),
+    Key("control.pump.kp", 2e-3, "V/N", "force-loop proportional gain", min=0.0),
+    Key("control.pump.ki", 1.4e-2, "V/(N*s)", "force-loop integral gain", min=0.0),
     Key("control.pump.kd", 0.0, "V*s/N", "force-loop derivative gain (on the measurement)", min=0.0),
     Key("control.pump.d_filter_hz", 50.0, "Hz", "force-loop derivative filter corner", min=_POS),
     # controller: valve pressure loops (PID, same gains for both valves)
@@ -88,6 +89,8 @@ KEYS = (
     Key("control.blend_band_N", 100.0, "N", "force band over which the high/low chamber roles blend", min=_POS),
     Key("control.comp_filter_hz", 20.0, "Hz", "bandwidth of the compensators' filtered differentiators", min=_POS),
     Key("control.comp_filter_zeta", 0.7071067811865476, "", "damping of the compensators' 2nd-order filter", min=_POS),
+    Key("control.friction_w_rad_s", 5.0, "rad/s",
+        "speed scale of the tanh in G_xc3's Coulomb-torque term (expected pump speed from dx_L/dt)", min=_POS),
     Key("control.u_max_V", 10.0, "V", "command saturation", min=_POS, max=10.0),
 )
 

@@ -24,6 +24,7 @@ Structure (paper Figs. 2, 6, 8, 10, 12, 13-15):
 
 from __future__ import annotations
 
+import math
 from typing import Iterable, Mapping
 
 from hil.kernel.errors import ConfigError
@@ -114,6 +115,15 @@ class PcdsController(Controller):
             num, den = comp.compensator_tf(f, lp, **kw)
             self.comps[f] = FilteredLTI(num, den, dt, fc, zc)
         self._ff3_torque = FilteredLTI(*comp.G_ff3_torque(lp), dt, fc, zc) if "G_ff3" in self.features else None
+        # G_xc3's Coulomb-torque term (our addition; nominal motor.T_c = 0 leaves the paper's G_xc3)
+        self._xc3_fric = None
+        if "G_xc3" in self.features and v["motor.T_c"] > 0.0:
+            self._fric_speed, self._fric_volts = comp.G_xc3_friction(lp, v["motor.T_c"], comp.pump_share_area(lp))
+            self._fric_w = v["control.friction_w_rad_s"]
+            # filtered dx_L/dt, with the filter's low-frequency delay 2 zeta_f / w_f taken back by a lead
+            # (the Coulomb term switches sign at the reversal; 11 ms late at 20 Hz is 20 mm/s at 12 mm / 2 Hz)
+            tau = 2.0 * zc / (2.0 * math.pi * fc)
+            self._xc3_fric = FilteredLTI([tau, 1.0, 0.0], [1.0], dt, fc, zc)
         self.last: dict[str, float] = {}
         self.reset()
 
@@ -122,6 +132,8 @@ class PcdsController(Controller):
             c.reset()
         if self._ff3_torque is not None:
             self._ff3_torque.reset()
+        if self._xc3_fric is not None:
+            self._xc3_fric.reset()
         self.last = {}
 
     def _c(self, name: str, u: float) -> float:
@@ -136,6 +148,12 @@ class PcdsController(Controller):
         F = self.A1 * m.p1_Pa - self.A2 * m.p2_Pa
         p1_ref, p2_ref, w = pressure_refs(m.force_ref_N, self.A1, self.A2, self.p_low, self.band_N)
         ff_drive = self._c("G_xc3", m.x_L_m) + self._c("G_ff3", m.force_ref_N)
+        if self._xc3_fric is not None:  # Coulomb torque the pump needs to follow x_L, same scale and sign as G_xc3
+            w_x = self._fric_speed * self._xc3_fric.update(m.x_L_m)
+            y = self.scale["G_xc3"] * self._fric_volts * math.tanh(w_x / self._fric_w)
+            self.last["G_xc3"] += y
+            self.last["G_xc3_friction"] = y
+            ff_drive += y
         if self._ff3_torque is not None:  # G_ff3's load-torque part (torque-mode drive), same scale and sign
             y = self.scale["G_ff3"] * self._ff3_torque.update(p1_ref - p2_ref)
             self.last["G_ff3"] += y
