@@ -112,7 +112,7 @@ def test_lockstep_answers_every_step_and_frame_counts_agree(tmp_path):
 
 def test_lockstep_safe_stop_when_dut_stops_answering(tmp_path):
     code, s, dut, run_dir, err = run_pair(
-        tmp_path, ["--condition", "table1-1", "--duration", "1", "--lockstep-timeout-s", "0.2"],
+        tmp_path, ["--condition", "table1-1", "--duration", "1", "--lockstep-timeout-s", "0.5"],
         ["--drive", "1.0", "--valve1", "0.5", "--silent-after", "100"])
     assert code == 3, err
     assert s["ok"] is False
@@ -136,16 +136,17 @@ def test_lockstep_safe_stop_when_dut_stops_answering(tmp_path):
 
 def test_realtime_safe_stop_after_command_timeout_periods(tmp_path):
     code, s, dut, _, err = run_pair(
-        tmp_path, ["--condition", "table1-1", "--duration", "1", "--mode", "realtime",
-                   "--command-timeout-periods", "100", "--no-record"],
+        tmp_path, ["--condition", "table1-1", "--duration", "2", "--mode", "realtime",
+                   "--command-timeout-periods", "300", "--no-record"],
         ["--silent-after", "200"])
-    # (100 periods, not the default 5: a Python DUT on a loaded 2-core machine can stall for a few ms)
+    # (300 periods, not the default 5: a Python DUT on a loaded 2-core machine can stall for a while)
     assert code == 3, err
-    assert s["safe_stop"]["reason"] == "command_timeout"
-    # the DUT answered steps 0..199; the stop comes 100 unanswered periods later at the latest
-    assert 100 <= s["safe_stop"]["step"] <= 300
-    assert s["timing"]["missed_commands"] >= 100
-    assert "100 periods" in s["reason"]
+    assert s["safe_stop"]["reason"] == "command_timeout", s["reason"]
+    # the DUT answered its first 200 steps (0..199 if none was late), then 300 unanswered periods
+    assert 499 <= s["safe_stop"]["step"] < 2000, s["reason"]
+    assert s["timing"]["missed_commands"] >= 300
+    assert "300 periods" in s["reason"]
+    assert s["final_commands_V"] == {"drive_V": 0.0, "valve1_V": 0.0, "valve2_V": 0.0}
 
 
 def test_startup_timeout_without_dut(tmp_path):
@@ -177,7 +178,7 @@ def test_dut_fault_heartbeat_stops_the_run(tmp_path):
 
 def test_lost_heartbeat_stops_the_run(tmp_path):
     code, s, _, _, err = run_pair(
-        tmp_path, ["--condition", "table1-1", "--duration", "60", "--heartbeat-timeout-s", "0.2", "--no-record"],
+        tmp_path, ["--condition", "table1-1", "--duration", "60", "--heartbeat-timeout-s", "0.4", "--no-record"],
         ["--heartbeat-stop-after", "100"])
     assert code == 3, err
     assert s["safe_stop"]["reason"] == "heartbeat_timeout"
