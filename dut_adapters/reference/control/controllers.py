@@ -53,9 +53,16 @@ def smoothstep(x: float) -> float:
     return x * x * (3.0 - 2.0 * x)
 
 
-def pressure_refs(F_ref: float, A1: float, A2: float, p_low: float, band_N: float) -> tuple[float, float, float]:
-    """``(p1_ref, p2_ref, w)``: chamber pressure references and the chamber-1-high weight ``w``."""
-    w = smoothstep(0.5 + F_ref / (2.0 * band_N))
+def pressure_refs(F_ref: float, A1: float, A2: float, p_low: float, band_N: float,
+                  F_switch_N: float = 0.0) -> tuple[float, float, float]:
+    """``(p1_ref, p2_ref, w)``: chamber pressure references and the chamber-1-high weight ``w``.
+
+    The roles blend over ``|F_ref - F_switch_N| < band_N``.  ``F_switch_N = 0`` is the
+    original blend (round 1-2); ``F_switch_N = (A1 - A2) p_low`` is the force at which
+    both chambers sit at ``p_low``, so neither reference falls below ``p_low`` by more
+    than 0.08 ``band_N / A1`` (round 3, ``control.switch_at_equal_low``).
+    """
+    w = smoothstep(0.5 + (F_ref - F_switch_N) / (2.0 * band_N))
     p1_hi = (F_ref + A2 * p_low) / A1
     p2_hi = (A1 * p_low - F_ref) / A2
     return w * p1_hi + (1.0 - w) * p_low, (1.0 - w) * p2_hi + w * p_low, w
@@ -74,8 +81,10 @@ class PcdsController(Controller):
         self.nominal = nominal
         v = nominal.values
         self.A1, self.A2 = v["cylinder.A1"], v["cylinder.A2"]
-        self.p_low = v["tank.p_tank"]
+        # low-chamber set point: the tank pressure plus a margin that keeps the check valves shut (round 3)
+        self.p_low = v["tank.p_tank"] + v["control.p_low_margin_Pa"]
         self.band_N = v["control.blend_band_N"]
+        self.F_switch = (self.A1 - self.A2) * self.p_low if v["control.switch_at_equal_low"] else 0.0
         self.u_max = v["control.u_max_V"]
         dt = self.period_s
         aw = v["control.aw_gain"]
@@ -146,7 +155,7 @@ class PcdsController(Controller):
 
     def update(self, m: Measurements) -> Commands:
         F = self.A1 * m.p1_Pa - self.A2 * m.p2_Pa
-        p1_ref, p2_ref, w = pressure_refs(m.force_ref_N, self.A1, self.A2, self.p_low, self.band_N)
+        p1_ref, p2_ref, w = pressure_refs(m.force_ref_N, self.A1, self.A2, self.p_low, self.band_N, self.F_switch)
         ff_drive = self._c("G_xc3", m.x_L_m) + self._c("G_ff3", m.force_ref_N)
         if self._xc3_fric is not None:  # Coulomb torque the pump needs to follow x_L, same scale and sign as G_xc3
             w_x = self._fric_speed * self._xc3_fric.update(m.x_L_m)
