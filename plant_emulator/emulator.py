@@ -294,33 +294,15 @@ def parse_args(argv: Sequence[str] | None) -> tuple[EmulatorConfig, list[str]]:
 # --------------------------------------------------------------------------- faults
 
 def fault_schedule(fault_tables: Sequence[Mapping[str, Any]], period_s: float, where: str) -> list:
-    """``[{at_s = 1.0, valve1_stuck_at = 0.0, ...}]`` -> ``[(step, kwargs)]``.
+    """``[{at_s = 1.0, valve1_stuck_at = 0.0, ...}]`` -> ``[(step, kwargs)]`` of the actuator faults.
 
-    Each table is an actuator fault (``kind = "actuator"``, the default): at
-    ``at_s`` the plant's faults are *replaced* by the other keys (see
-    ``Plant.set_actuator_fault``; an empty table clears every fault).
+    All kinds (actuator, sensor, bus) are validated by
+    :func:`plant_emulator.faults.parse_faults`; this returns the actuator
+    part in the loop's older ``(step, kwargs)`` form.
     """
-    from plant_emulator.plant import Plant
+    from plant_emulator.faults import parse_faults
 
-    allowed = set(inspect.signature(Plant.set_actuator_fault).parameters) - {"self"}
-    out = []
-    for i, table in enumerate(fault_tables):
-        here = f"{where}: faults[{i}]"
-        if not isinstance(table, Mapping):
-            raise ConfigError(f"{here} = {table!r}: expected a table")
-        kind = table.get("kind", "actuator")
-        if kind != "actuator":
-            raise ConfigError(f"{here}.kind = {kind!r}: the emulator supports kind 'actuator'")
-        at = table.get("at_s")
-        if isinstance(at, bool) or not isinstance(at, (int, float)) or not math.isfinite(at) or at < 0:
-            raise ConfigError(f"{here}.at_s = {at!r}: expected a time >= 0 s")
-        kwargs = {k: v for k, v in table.items() if k not in ("kind", "at_s")}
-        unknown = set(kwargs) - allowed
-        if unknown:
-            raise ConfigError(f"{here}: unknown key(s) {', '.join(sorted(unknown))}; allowed: at_s, kind, "
-                              + ", ".join(sorted(allowed)))
-        out.append((int(round(at / period_s)), kwargs))
-    return out
+    return parse_faults(fault_tables, period_s, where).actuator_pairs()
 
 
 # --------------------------------------------------------------------------- one run
@@ -335,6 +317,7 @@ class _Prepared:
     bus: BusConfig
     faults: list
     ignored_spec_keys: list
+    fault_plan: Any = None  # plant_emulator.faults.FaultSchedule (every kind)
 
 
 def prepare(cfg: EmulatorConfig, ignored: Sequence[str] = ()) -> _Prepared:
@@ -352,9 +335,12 @@ def prepare(cfg: EmulatorConfig, ignored: Sequence[str] = ()) -> _Prepared:
     n = int(round(cond.duration_s / cfg.period_s))
     if n < 1:
         raise ConfigError(f"duration_s = {cond.duration_s} is shorter than one period_s = {cfg.period_s}")
-    faults = fault_schedule(list(cond.faults) + list(cfg.faults), cfg.period_s, f"condition {cond.id}")
+    from plant_emulator.faults import parse_faults
+
+    plan = parse_faults(list(cond.faults) + list(cfg.faults), cfg.period_s, f"condition {cond.id}")
+    faults = plan.actuator_pairs()
     bus = cfg.bus_config().resolved()
-    return _Prepared(cfg, cond, params, seed, n, bus, faults, list(ignored))
+    return _Prepared(cfg, cond, params, seed, n, bus, faults, list(ignored), plan)
 
 
 def _jsonable(obj: Any) -> Any:
@@ -460,6 +446,7 @@ def summarize(prep: _Prepared, log, out, link, plant, rt: dict | None, recording
         "recording": recording,
         "spec_ignored_keys": prep.ignored_spec_keys,
         "events": out.events,
+        "faults": getattr(out, "faults", None),
         "versions": _versions(),
         "pid": os.getpid(),
     }
@@ -533,7 +520,8 @@ def run(prep: _Prepared, stop_request=None) -> tuple[int, dict]:
             import gc
             gc.collect()
             gc.freeze()  # fewer, shorter collections over the run's long-lived objects
-        out = run_loop(plant, link, cond, settings, log, recorder=recorder, t0_ns=t0, faults=prep.faults,
+        out = run_loop(plant, link, cond, settings, log, recorder=recorder, t0_ns=t0,
+                       faults=prep.fault_plan if prep.fault_plan is not None else prep.faults,
                        stop_request=stop_request)
     except BaseException as err:  # noqa: BLE001 - internal error: still tell the DUT, summarize, close
         internal = err

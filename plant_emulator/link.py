@@ -83,6 +83,10 @@ class PlantLink:
         self._status_counter = 0
         self.tx_errors = 0
         self.sensor_clipped = 0
+        #: plant_emulator.faults.BusFaults filter on outgoing frames (None: no bus fault scheduled)
+        self.bus_faults = None
+        #: the last step whose ForceSetpoint a bus fault kept from the DUT (dropped, held back, corrupted)
+        self.suppressed_step = -1
 
         # ids and codec pieces looked up once
         self._id_cmd = protocol.frame_id("DutCommand")
@@ -115,7 +119,12 @@ class PlantLink:
     def _send(self, name: str, signals: dict, counter: int) -> None:
         # one reused python-can Message per frame kind: only its payload changes (saves an allocation)
         msg = self._msgs[name]
-        msg.data = bytearray(self.proto.encode(name, signals, counter))
+        payload = self.proto.encode(name, signals, counter)
+        bf = self.bus_faults
+        if bf is not None and bf.affects(name):
+            self._send_faulty(name, signals, counter, payload)
+            return
+        msg.data = bytearray(payload)
         ok = self.ep.send(msg)
         st = self.tx[name]
         if ok:
@@ -126,6 +135,26 @@ class PlantLink:
         if rec is not None:
             rec.frame(self.clock() - self.t0_ns, "tx", msg.arbitration_id, False, msg.dlc, msg.data, name,
                       signals, "ok" if ok else "send_error")
+
+    def _send_faulty(self, name: str, signals: dict, counter: int, payload: bytes) -> None:
+        """Send what the bus-fault filter makes of one frame (none, a late one, two, a corrupted one)."""
+        msg = self._msgs[name]
+        frames = self.bus_faults.outgoing(name, payload, counter,
+                                          lambda c: self.proto.encode(name, signals, c))
+        st = self.tx[name]
+        rec = self.recorder
+        for data, status in frames:
+            msg.data = bytearray(data)
+            ok = self.ep.send(msg)
+            if ok:
+                st.sent += 1
+            else:
+                self.tx_errors += 1
+            if rec is not None:
+                rec.frame(self.clock() - self.t0_ns, "tx", msg.arbitration_id, False, msg.dlc, msg.data, name,
+                          signals, status if ok else "send_error")
+        if name == "ForceSetpoint" and not any(s in ("ok", "fault_frozen_counter") for _, s in frames):
+            self.suppressed_step = self.expected_step
 
     def _clip(self, sig: str, value: float) -> float:
         lo, hi = self._lim[sig]

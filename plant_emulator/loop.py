@@ -99,6 +99,8 @@ class Outcome:
     wall_end_ns: int = 0
     missed_commands: int = 0
     final_commands_V: tuple = (0.0, 0.0, 0.0)
+    faults: dict | None = None  # FaultInjector.summary(): scheduled, applied, bus counts
+    fault_suppressed_steps: int = 0  # steps whose ForceSetpoint an injected bus fault kept from the DUT
 
 
 class _Stop(Exception):
@@ -160,8 +162,14 @@ class _Run:
         self.ring = np.zeros((d + 1, 3))
         self.next_status_ns = 0
         self.next_progress_ns = 0
-        self.faults = sorted(faults, key=lambda f: f[0])  # (step, kwargs)
-        self.fault_i = 0
+        from plant_emulator.faults import ActuatorFault, FaultInjector, FaultSchedule
+
+        if not isinstance(faults, FaultSchedule):  # (step, kwargs) pairs
+            faults = FaultSchedule(actuator=[ActuatorFault(i, int(st), dict(kw)) for i, (st, kw) in enumerate(faults)])
+        # None when nothing is scheduled: the step loop then pays one attribute test per step
+        self.injector = FaultInjector(faults, plant, self.event, seed=int(getattr(condition, "seed", 0) or 0)) \
+            if faults else None
+        link.bus_faults = self.injector.bus if self.injector is not None else None
         names = plant.TRUTH_NAMES
         self.truth_names = names[1:]  # without t_s (the recorder adds step and t_s)
         self.i_force = names.index("force_N")
@@ -204,11 +212,9 @@ class _Run:
                         f"no DutHeartbeat for {(now - last) * 1e-9:.3f} s (> {self.s.heartbeat_timeout_s} s)")
 
     def apply_faults(self, step: int) -> None:
-        while self.fault_i < len(self.faults) and self.faults[self.fault_i][0] <= step:
-            _, kwargs = self.faults[self.fault_i]
-            self.plant.set_actuator_fault(**kwargs)
-            self.event("fault", {"step": step, "set": dict(kwargs)})
-            self.fault_i += 1
+        inj = self.injector
+        if inj is not None:
+            inj.on_step(step)
 
     def sample(self, step: int, send: bool = True) -> None:
         """Read the sensors at t_step (before integrating step ``step``), send them, then log and record.
@@ -218,6 +224,9 @@ class _Run:
         plant = self.plant
         log = self.log
         s = plant.sensor_voltages()
+        inj = self.injector
+        if inj is not None and inj.sensor_active:
+            s = inj.apply_sensors(s)
         if send:
             log.sent_ns[step] = self.link.send_step(step, s.p1_mV, s.p2_mV, s.ptank_mV, s.xL_mV,
                                                     s.motor_speed_rpm, log.force_ref_N[step])
@@ -312,6 +321,11 @@ class _Run:
             if rec is not None:
                 rec.tick(n, sim_ns, wall - self.t0, 0, False)
             self.periodic(n)
+            if link.suppressed_step == n:  # an injected bus fault kept ForceSetpoint n from the DUT: no answer due
+                link.drain()
+                self.out.fault_suppressed_steps += 1
+                self.integrate(n, held)
+                continue
             # wait for the answer to step n: spin briefly, then block in select
             start = clock()
             deadline = start + timeout_ns
@@ -362,6 +376,8 @@ class _Run:
                 log.answered[n] = True
                 log.latency_ns[n] = link.answer_ns - log.sent_ns[n]
                 misses = 0
+            elif link.suppressed_step == n:  # injected bus fault: ForceSetpoint n never reached the DUT
+                self.out.fault_suppressed_steps += 1
             else:
                 self.out.missed_commands += 1
                 misses += 1
@@ -444,6 +460,8 @@ def run_loop(plant, link: PlantLink, condition, settings: LoopSettings, log: Ste
         run.stop_request = stop_request
     link.on_event = run.event
     out.wall_start_ns = clock_ns()
+    if run.injector is not None:
+        out.faults = run.injector.summary()  # the same lists, filled as the run goes
     try:
         try:
             run.startup()
@@ -471,5 +489,7 @@ def run_loop(plant, link: PlantLink, condition, settings: LoopSettings, log: Ste
     finally:
         if not out.wall_end_ns:
             out.wall_end_ns = clock_ns()
+        if out.faults is not None:
+            out.faults["suppressed_setpoint_steps"] = out.fault_suppressed_steps
         if settings.progress:
             _progress(log.steps_done, log.n, log.steps_done * settings.period_s)
