@@ -124,7 +124,7 @@ def test_dut_counts_corrupt_frames_and_ignores_them(rig):
 
 def test_sensor_out_of_range_sets_fault_heartbeat_and_zero_commands(rig):
     plant, start, tmp_path = rig
-    a = start("--sensor-range-mV", "100", "9000")
+    a = start("--sensor-range-mV", "100", "9000", "--sensor-fault-samples", "1")
     assert _step(plant, 0) is not None
     cmd = _step(plant, 1, p1_mV=9500.0)
     assert cmd is not None and (cmd["DriveCmd"], cmd["Valve1Cmd"], cmd["Valve2Cmd"]) == (0, 0, 0)

@@ -41,7 +41,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--filter-cutoff-hz", type=float, default=None,
                    help="pressure low-pass cutoff, Hz (default: nominal parameter if declared, else 150)")
     p.add_argument("--sensor-range-mV", type=float, nargs=2, metavar=("LOW", "HIGH"), default=None,
-                   help="fault sensor_out_of_range when a sensor voltage leaves [LOW, HIGH] mV (default: no check)")
+                   help="fault sensor_out_of_range when a sensor voltage leaves [LOW, HIGH] mV "
+                        "(default 20 9980: open circuit and short to the 10 V supply)")
+    p.add_argument("--no-sensor-check", action="store_true", help="no sensor range check at all")
+    p.add_argument("--sensor-fault-samples", type=int, default=3, metavar="N",
+                   help="... for N consecutive samples of one channel (default 3)")
+    p.add_argument("--max-missing-steps", type=int, default=20, metavar="N",
+                   help="fault frames_missing after N steps in a row without new PlantAnalog/PlantMotion, or a "
+                        "ForceSetpoint step jump > N (0 = never; default 20)")
     p.add_argument("--max-stale-steps", type=int, default=50,
                    help="fault frames_stale after this many steps in a row without fresh sensor frames (0 = never)")
     p.add_argument("--max-corrupt-in-row", type=int, default=20,
@@ -52,6 +59,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="exit 3 if the plant, once heard, is silent this long")
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="run under SCHED_FIFO at priority N (0 = normal scheduling; falls back cleanly)")
+    p.add_argument("--poll", action="store_true",
+                   help="busy-poll the bus socket instead of select waits (faster lockstep, burns a CPU)")
+    p.add_argument("--sign-error", action="append", default=[], metavar="COMPENSATOR",
+                   help="flip the sign of this compensator (deliberate error, repeatable)")
+    p.add_argument("--comp-gain", action="append", default=[], metavar="COMPENSATOR=GAIN",
+                   help="scale this compensator by GAIN (deliberate error, repeatable; a number, never evaluated)")
     p.add_argument("--report", metavar="FILE", default=None, help=f"write the report here (default ${ENV_REPORT}, else stdout)")
     return p
 
@@ -104,16 +117,26 @@ def build(args: argparse.Namespace, environ=os.environ):
     if cutoff is None:
         cutoff = next((float(nominal.values[k]) for k in FILTER_CUTOFF_KEYS if k in nominal.values),
                       DEFAULT_FILTER_CUTOFF_HZ)
-    rng = tuple(args.sensor_range_mV) if args.sensor_range_mV else None
+    rng = tuple(args.sensor_range_mV) if args.sensor_range_mV else DutOptions.sensor_range_mV
+    if args.no_sensor_check:
+        rng = None
     if rng is not None and not rng[0] < rng[1]:
         raise ConfigError(f"--sensor-range-mV {rng[0]} {rng[1]}: LOW must be below HIGH")
+    for opt, value in (("--sensor-fault-samples", args.sensor_fault_samples),
+                       ("--max-missing-steps", args.max_missing_steps), ("--max-stale-steps", args.max_stale_steps),
+                       ("--max-corrupt-in-row", args.max_corrupt_in_row)):
+        if value < (1 if opt == "--sensor-fault-samples" else 0):
+            raise ConfigError(f"{opt} {value}: expected an integer >= {1 if opt == '--sensor-fault-samples' else 0}")
+    comp_gain = parse_overrides(args.comp_gain, None, "--comp-gain")
     options = DutOptions(
         period_s=period_s, filter_cutoff_Hz=cutoff, first_frame_timeout_s=args.first_frame_timeout_s,
         plant_silence_timeout_s=args.plant_silence_timeout_s, max_stale_steps=args.max_stale_steps,
         max_corrupt_in_row=args.max_corrupt_in_row, sensor_range_mV=rng, rt_priority=args.rt_priority,
+        max_missing_steps=args.max_missing_steps, sensor_fault_samples=args.sensor_fault_samples, poll=args.poll,
     )
     protocol = Protocol(environ.get(ENV_DBC) or None)
-    controller = make_controller(args.controller, nominal, period_s)
+    controller = make_controller(args.controller, nominal, period_s, sign_error=args.sign_error or None,
+                                 comp_gain=comp_gain or None)
     return ReferenceDut(controller, Calibration.from_nominal(nominal), bus, protocol, options,
                         name=f"reference:{args.controller}")
 

@@ -86,9 +86,17 @@ class DutOptions:
     max_stale_steps: int = 50
     #: fault ``e2e_error`` after this many consecutive corrupt frames (0 = never)
     max_corrupt_in_row: int = 20
-    #: fault ``sensor_out_of_range`` when a sensor voltage leaves [low, high] mV (None = no check)
-    sensor_range_mV: tuple[float, float] | None = None
+    #: fault ``frames_missing`` after this many consecutive steps without a new PlantAnalog / PlantMotion,
+    #: or a jump of more than this many steps in ForceSetpoint (0 = never)
+    max_missing_steps: int = 20
+    #: fault ``sensor_out_of_range`` when a sensor voltage leaves [low, high] mV (None = no check); the
+    #: default catches an open circuit (0 V) and a short to the 10 V supply on a 0-10 V input
+    sensor_range_mV: tuple[float, float] | None = (20.0, 9980.0)
+    #: ... for this many consecutive samples of one channel
+    sensor_fault_samples: int = 3
     select_timeout_s: float = 0.0002
+    #: busy-poll the socket instead of waiting in select (lockstep speed, costs a whole CPU)
+    poll: bool = False
     #: SCHED_FIFO priority for the DUT process (0 = leave the scheduler alone); realtime runs
     rt_priority: int = 0
 
@@ -133,7 +141,11 @@ class ReferenceDut:
         self.repeated_steps = 0
         self.missing_inputs = 0
         self._stale_in_row = 0
-        self._corrupt_in_row = 0
+        self._missing_in_row = 0
+        self._analog_new = False
+        self._motion_new = False
+        self._corrupt_in_row: dict[str, int] = {}
+        self._range_in_row = [0, 0, 0, 0]
         self._range_violations = 0
         self._cmd_counter = 0
         self._hb_counter = 0
@@ -197,6 +209,7 @@ class ReferenceDut:
         perf = time.perf_counter
         next_hb = perf()
         on_frame = self._on_frame
+        busy = opts.poll
         while not self._stop:
             now = perf()
             if now >= next_hb:
@@ -205,7 +218,7 @@ class ReferenceDut:
                 if next_hb < now:  # fell far behind (suspended?): do not burst
                     next_hb = now + hb_period
                 self._check_silence()
-            if ep.wait_readable(wait):
+            if busy or ep.wait_readable(wait):
                 for msg in ep.poll():
                     on_frame(msg)
                     if self._stop:
@@ -237,12 +250,15 @@ class ReferenceDut:
         stats.count(d.status)
         if d.status != "ok":
             if d.status == "bad_crc":
-                self._corrupt_in_row += 1
+                key = name or "other"
+                k = self._corrupt_in_row.get(key, 0) + 1
+                self._corrupt_in_row[key] = k
                 limit = self.options.max_corrupt_in_row
-                if limit and self._corrupt_in_row >= limit:
-                    self._set_fault("e2e_error", f"{self._corrupt_in_row} corrupt frames in a row")
+                if limit and k >= limit:
+                    self._set_fault("e2e_error", f"{k} corrupt {key} frames in a row (bad CRC) at step {self._step}")
             return
-        self._corrupt_in_row = 0
+        if self._corrupt_in_row.get(name):
+            self._corrupt_in_row[name] = 0
         self._last_rx = time.monotonic()
         mon = self._monitors.get(name)
         if mon is not None:
@@ -257,9 +273,11 @@ class ReferenceDut:
         elif name == "PlantAnalog":
             self._analog = sig
             self._analog_counter = d.counter
+            self._analog_new = True
         elif name == "PlantMotion":
             self._motion = sig
             self._motion_counter = d.counter
+            self._motion_new = True
         elif name == "PlantStatus":
             self._on_status(sig)
 
@@ -286,6 +304,10 @@ class ReferenceDut:
             if delta == 0:
                 self.repeated_steps += 1
             step = last + delta
+            limit = self.options.max_missing_steps
+            if limit and delta > limit and delta < STEP_MODULO // 2:
+                self._set_fault("frames_missing", f"ForceSetpoint jumped from step {last} to {step} "
+                                                  f"({delta - 1} steps missing > {limit})")
         self._step = step
         if self.state in (STATE_INIT, STATE_READY):
             self.state = STATE_RUNNING
@@ -295,6 +317,16 @@ class ReferenceDut:
             self.missing_inputs += 1
             self._send_command(step, 0.0, 0.0, 0.0)
             return
+        if self._analog_new and self._motion_new:
+            self._missing_in_row = 0
+        else:
+            self._missing_in_row += 1
+            limit = self.options.max_missing_steps
+            if limit and self._missing_in_row >= limit:
+                which = " and ".join(n for n, new in (("PlantAnalog", self._analog_new),
+                                                      ("PlantMotion", self._motion_new)) if not new)
+                self._set_fault("frames_missing", f"no new {which} for {self._missing_in_row} steps (step {step})")
+        self._analog_new = self._motion_new = False
         fresh = True
         if self._analog_counter != counter:
             self.stats["PlantAnalog"].stale += 1
@@ -319,11 +351,18 @@ class ReferenceDut:
         rng = self.options.sensor_range_mV
         if rng is not None:
             lo, hi = rng
-            for label, v in (("P1Voltage", p1_mV), ("P2Voltage", p2_mV), ("TankVoltage", pt_mV),
-                             ("LoadPosVoltage", xl_mV)):
-                if not (lo <= v <= hi):
-                    self._range_violations += 1
-                    self._set_fault("sensor_out_of_range", f"{label} = {v} mV outside [{lo}, {hi}] mV at step {step}")
+            need = self.options.sensor_fault_samples
+            row = self._range_in_row
+            for i, (label, v) in enumerate((("P1Voltage", p1_mV), ("P2Voltage", p2_mV), ("TankVoltage", pt_mV),
+                                            ("LoadPosVoltage", xl_mV))):
+                if lo <= v <= hi:
+                    row[i] = 0
+                    continue
+                self._range_violations += 1
+                row[i] += 1
+                if row[i] >= need:
+                    self._set_fault("sensor_out_of_range", f"{label} = {v} mV outside [{lo}, {hi}] mV for "
+                                                           f"{row[i]} samples at step {step}")
                     self._send_command(step, 0.0, 0.0, 0.0)
                     return
         to_pa = self.cal.pressure.to_si
@@ -371,9 +410,14 @@ class ReferenceDut:
             self.stats["DutHeartbeat"].sent += 1
 
     def _set_fault(self, name: str, detail: str) -> None:
+        """Enter state fault (the first fault is kept); tell the plant at once, not at the next 20 ms heartbeat."""
+        first = self.state != STATE_FAULT
         if self.fault is None:
-            self.fault = {"code": FAULT_CODES[name], "name": name, "detail": detail, "step": self._step}
+            self.fault = {"code": FAULT_CODES[name], "name": name, "detail": detail, "step": self._step,
+                          "uptime_ms": int((time.monotonic() - self._t0) * 1000.0)}
         self.state = STATE_FAULT
+        if first and self.endpoint is not None:
+            self._send_heartbeat()
 
     # -- report ---------------------------------------------------------
     def report(self) -> dict:
