@@ -112,3 +112,41 @@ def test_socketcan_vcan0_round_trip():
         a.send(_frame(3))
         got = _collect(b, 1)
     assert PROTO.decode(got[0]).signals["Step"] == 3
+
+
+def test_fast_send_path_is_byte_identical_to_python_can_pack_message():
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    cfg = BusConfig().resolved()
+    with BusEndpoint(cfg, "plant") as ep:
+        wire = ep._wire
+        assert wire is not None
+        for msg in (can.Message(arbitration_id=0x110, data=bytes(range(8)), is_extended_id=False),
+                    can.Message(arbitration_id=0x18FF0001, data=b"\x01\x02", is_extended_id=True),
+                    can.Message(arbitration_id=0x111, data=bytes(range(64)), is_fd=True, is_extended_id=False)):
+            msg.channel, msg.timestamp = wire.tag, 0.0
+            assert wire.pack(msg) == pack_message(msg)
+
+
+def test_endpoint_interoperates_with_a_plain_python_can_udp_multicast_bus():
+    """Frames from a stock python-can peer are read (twice: the cached path too), ours reach it."""
+    cfg = BusConfig().resolved()
+    plain = can.Bus(interface="udp_multicast", channel=cfg.channel, port=cfg.port, hop_limit=1, fd=True)
+    try:
+        with BusEndpoint(cfg, "plant") as ep:
+            for step in (1, 2):
+                plain.send(_frame(step))
+            got = _collect(ep, 2)
+            assert [PROTO.decode(m).signals["Step"] for m in got] == [1, 2]
+            assert [m.arbitration_id for m in got] == [0x112, 0x112] and got[1].dlc == 8
+            ep.send(_frame(7))
+            deadline = time.monotonic() + 3
+            seen = None
+            while seen is None and time.monotonic() < deadline:
+                m = plain.recv(0.1)
+                if m is not None and m.channel == ep._wire.tag:
+                    seen = m
+            assert seen is not None and PROTO.decode(seen).signals["Step"] == 7
+            assert ep.undecodable == 0
+    finally:
+        plain.shutdown()

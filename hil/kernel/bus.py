@@ -22,6 +22,7 @@ import os
 import secrets
 import select
 import socket
+import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
@@ -167,11 +168,115 @@ def _enlarge_receive_buffer(bus: can.BusABC) -> None:
             continue
 
 
+class _MulticastWire:
+    """Raw datagram I/O for python-can's ``udp_multicast`` wire format (msgpack maps).
+
+    Bypasses python-can's per-frame ``select`` + ``recvmsg`` + unpack on the
+    receive side and its dict building + ``packb`` on the send side, while
+    staying byte-compatible with it: any python-can ``udp_multicast`` peer
+    reads what this sends, and this reads what any peer sends.
+
+    * receive: ``recv(MSG_DONTWAIT)`` on python-can's own socket; a datagram
+      that carries this node's sender tag (the packed ``"channel": tag``
+      pair, found in the raw bytes) is an own echo and is dropped *before*
+      any msgpack work; only foreign datagrams are unpacked.
+    * send: the msgpack map is assembled from a header cached per frame kind
+      (id, flags, dlc) plus the payload; the ``timestamp`` field is sent as
+      0.0 (python-can receivers replace it with their receive time anyway).
+    """
+
+    KEYS_BEFORE_DATA = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame",
+                        "channel", "dlc")
+    KEYS_AFTER_DATA = ("is_fd", "bitrate_switch", "error_state_indicator")
+
+    def __init__(self, bus: can.BusABC, tag: str) -> None:
+        import msgpack
+
+        self._msgpack = msgpack
+        mc = bus._multicast  # python-can internals: checked here once, so a version change fails loudly
+        self.sock: socket.socket = mc._socket
+        self.dest = mc._send_destination
+        self.max_buffer = int(getattr(mc, "max_buffer", 4096))
+        self.sock.settimeout(None)  # blocking sends (recv uses MSG_DONTWAIT); python-can may re-set it
+        self.tag = tag
+        self.tag_bytes = msgpack.packb("channel") + msgpack.packb(tag)
+        self._headers: dict[tuple, tuple[bytes, bytes]] = {}
+        self._unpackb = msgpack.unpackb
+        self._dontwait = socket.MSG_DONTWAIT
+        self._poller = select.poll()
+        self._poller.register(self.sock, select.POLLIN)
+        self._rx_fields: dict[tuple, dict] = {}
+
+    def _template(self, key: tuple) -> tuple[bytes, bytes]:
+        arbitration_id, is_extended, is_remote, is_error, dlc, is_fd, brs, esi = key
+        packb = self._msgpack.packb
+        before = {"timestamp": 0.0, "arbitration_id": arbitration_id, "is_extended_id": is_extended,
+                  "is_remote_frame": is_remote, "is_error_frame": is_error, "channel": self.tag, "dlc": dlc}
+        after = {"is_fd": is_fd, "bitrate_switch": brs, "error_state_indicator": esi}
+        head = b"\x8b" + b"".join(packb(k) + packb(v, use_bin_type=True) for k, v in before.items())
+        head += packb("data")
+        tail = b"".join(packb(k) + packb(v) for k, v in after.items())
+        self._headers[key] = (head, tail)
+        return head, tail
+
+    def pack(self, msg: can.Message) -> bytes:
+        """The datagram python-can's ``pack_message`` would make (timestamp 0.0, channel = tag)."""
+        key = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame, msg.dlc,
+               msg.is_fd, msg.bitrate_switch, msg.error_state_indicator)
+        ht = self._headers.get(key)
+        if ht is None:
+            ht = self._template(key)
+        data = bytes(msg.data)
+        return b"".join((ht[0], b"\xc4", bytes((len(data),)), data, ht[1]))
+
+    def send(self, msg: can.Message) -> None:
+        data = self.pack(msg)
+        if self.sock.sendto(data, self.dest) < len(data):
+            raise OSError(f"udp_multicast send: short write of {len(data)} bytes")
+
+    def readable(self) -> bool:
+        """Whether a datagram is waiting (``poll(0)``: cheaper than a failing non-blocking recv)."""
+        return bool(self._poller.poll(0))
+
+    def recv_raw(self) -> bytes | None:
+        """One datagram waiting now, or None (never blocks)."""
+        try:
+            return self.sock.recv(self.max_buffer, self._dontwait)
+        except (BlockingIOError, InterruptedError):
+            return None
+
+    def unpack(self, raw: bytes) -> can.Message:
+        """A foreign datagram as a can.Message (raises on anything python-can would refuse).
+
+        Datagrams laid out like ours (``... "data": bin8 payload, is_fd, ...``)
+        whose fields around the payload were seen before skip msgpack: the
+        fields are cached per (bytes before the payload, payload length,
+        bytes after), validated once by a full unpack with ``check=True``.
+        """
+        i = raw.find(b"\xa4data\xc4")
+        if i > 0:
+            n = raw[i + 6] if len(raw) > i + 6 else -1
+            key = (raw[:i], n, raw[i + 7 + n:])
+            fields = self._rx_fields.get(key)
+            if fields is not None:
+                return can.Message(timestamp=time.time(), data=raw[i + 7:i + 7 + n], check=False, **fields)
+        d = self._unpackb(raw, raw=False)
+        d["timestamp"] = time.time()
+        msg = can.Message(check=True, **d)
+        if i > 0 and len(self._rx_fields) < 256 and isinstance(d.get("data"), bytes) and len(d["data"]) == n:
+            del d["timestamp"], d["data"]
+            self._rx_fields[key] = d
+        return msg
+
+
 class BusEndpoint:
     """One node's connection to the bus.
 
     ``node`` tags the frames this endpoint sends (in the ``channel`` field that
     udp_multicast carries), so the echo of its own frames can be dropped.
+    On udp_multicast the endpoint reads and writes the raw datagrams itself
+    (:class:`_MulticastWire`): own echoes are recognised by their tag in the
+    raw bytes and never unpacked.  Other interfaces go through python-can.
     """
 
     def __init__(self, config: BusConfig, node: str) -> None:
@@ -185,6 +290,9 @@ class BusEndpoint:
         self.send_errors = 0
         self._fileno = self._get_fileno()
         self._closed = False
+        self._wire: _MulticastWire | None = None
+        if self._echoes and getattr(self.bus, "_multicast", None) is not None:
+            self._wire = _MulticastWire(self.bus, self._tag)
 
     def _get_fileno(self) -> int:
         try:
@@ -195,17 +303,58 @@ class BusEndpoint:
 
     def send(self, msg: can.Message) -> bool:
         """Send one frame; returns False (and counts) if the backend refused it."""
-        if self._echoes:
-            msg.channel = self._tag
+        wire = self._wire
         try:
-            self.bus.send(msg)
-        except (can.CanError, OSError):
+            if wire is not None:
+                wire.send(msg)
+            else:
+                if self._echoes:
+                    msg.channel = self._tag
+                self.bus.send(msg)
+        except (can.CanError, OSError, ValueError, TypeError):
             self.send_errors += 1
             return False
         return True
 
+    def _recv_now(self) -> can.Message | None:
+        """udp_multicast: the next foreign frame waiting now, or None (never blocks)."""
+        wire = self._wire
+        if not wire.readable():
+            return None
+        tag = wire.tag_bytes
+        while True:
+            raw = wire.recv_raw()
+            if raw is None:
+                return None
+            if tag in raw:
+                self.own_echo += 1
+                continue
+            try:
+                return wire.unpack(raw)
+            except Exception:  # noqa: BLE001 - any malformed datagram is counted, never raised
+                self.undecodable += 1
+
     def recv(self, timeout: float | None = 0.0) -> can.Message | None:
-        """One foreign frame, or None if none arrived within ``timeout`` s."""
+        """One foreign frame, or None if none arrived within ``timeout`` s (None: wait for ever)."""
+        if self._wire is not None:
+            msg = self._recv_now()
+            if msg is not None or timeout == 0.0:
+                return msg
+            deadline = None if timeout is None else time.monotonic() + max(timeout, 0.0)
+            while True:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0.0:
+                    return None
+                try:
+                    ready, _, _ = select.select([self._fileno], [], [], left)
+                except InterruptedError:
+                    continue
+                except (OSError, ValueError):
+                    return None
+                if ready:
+                    msg = self._recv_now()
+                    if msg is not None:
+                        return msg
         while True:
             try:
                 msg = self.bus.recv(timeout)
