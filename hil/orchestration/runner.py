@@ -367,6 +367,16 @@ def _status_text(status: int | None) -> str:
     return f"exit code {status}"
 
 
+def _exit_text(status: int) -> str:
+    """``signal SIGKILL`` / ``exit code 7``."""
+    if status < 0:
+        try:
+            return f"signal {signal.Signals(-status).name}"
+        except ValueError:
+            return f"signal {-status}"
+    return f"exit code {status}"
+
+
 def _tail(path: Path, n: int = 3) -> str:
     try:
         lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
@@ -397,6 +407,7 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
     emu_out: _EmulatorOutput | None = None
     adapter = None
     dut_early: int | None = None  # DUT exit status if it ended before the emulator
+    dut_early_at: dict | None = None  # when: wall s since the run started, the emulator's step then
     timed_out = False
     internal_error: str | None = None
     interrupted = False
@@ -436,6 +447,8 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
                 status = adapter.poll()
                 if status is not None:
                     dut_early = status
+                    dut_early_at = {"wall_s": now - t_start, "step": p.get("progress") if p else None,
+                                    "t_s": p.get("t_s") if p else None}
             if dut_early is not None:
                 # the emulator notices a silent DUT itself (heartbeat timeout); if it is still
                 # waiting (e.g. at start-up) after a grace period, end the run for it
@@ -491,8 +504,15 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
         # the DUT ended while the emulator was still running and the run did not finish
         # (a DUT that exits on PlantStatus finished may end before the emulator process does)
         reason_code = "dut_exited"
-        reason = (f"dut_exited: the DUT ({' '.join(dut_info.get('argv') or []) or spec.dut_adapter}) "
-                  f"ended with {_status_text(dut_early)} before the run finished")
+        when = ""
+        if dut_early_at is not None:
+            when = f" at t={dut_early_at['wall_s']:.2f} s after the start"
+            ss = (emu or {}).get("safe_stop") if isinstance(emu, Mapping) else None
+            step = ss.get("step") if isinstance(ss, Mapping) and ss.get("step") is not None else dut_early_at["step"]
+            if step is not None:
+                when += f", step {step}"
+        reason = (f"dut_exited: DUT exited with {_exit_text(dut_early)}{when} "
+                  f"({' '.join(dut_info.get('argv') or []) or spec.dut_adapter}), before the run finished")
         tail = _tail(run_dir / "dut.stderr")
         if tail:
             reason += f"; its stderr: {tail}"
@@ -524,7 +544,7 @@ def run(spec: RunSpec, progress: bool | TextIO = False) -> RunResult:
         spec=spec, condition=condition, run_dir=run_dir, bus=bus, emu=emu, emu_code=emu_code,
         emu_problem=emu_problem, dut_info=dut_info, dut_report=dut_report, ok=ok, reason=reason,
         reason_code=reason_code, exit_code=exit_code, notes=notes, started_at=started_at,
-        wall_s=time.monotonic() - t_start,
+        wall_s=time.monotonic() - t_start, dut_early_at=dut_early_at,
     )
     write_result(run_dir / RESULT_NAME, result)
     return RunResult(ok=ok, reason=reason, result=result, run_dir=run_dir, exit_code=exit_code)
@@ -591,7 +611,7 @@ def _first(*values):
 def build_result(*, spec: RunSpec, condition: Condition, run_dir: Path, bus: BusConfig, emu: dict | None,
                  emu_code: int | None, emu_problem: str | None, dut_info: dict, dut_report: dict | None,
                  ok: bool, reason: str | None, reason_code: str | None, exit_code: int, notes: list[str],
-                 started_at: str, wall_s: float) -> dict:
+                 started_at: str, wall_s: float, dut_early_at: dict | None = None) -> dict:
     """The result.json content (every field in docs/results.md)."""
     emu = emu or {}
     rep = dut_report or {}
@@ -658,6 +678,11 @@ def build_result(*, spec: RunSpec, condition: Condition, run_dir: Path, bus: Bus
             "answered_by_dut": (rep.get("steps") or {}).get("answered") if isinstance(rep.get("steps"), Mapping) else None,
         },
         "safe_stop": emu.get("safe_stop"),
+        "failure": _failure(ok, reason_code, reason, emu, dut_early_at),
+        "pressure_min_Pa": emu.get("pressure_min_Pa"),
+        "pressure_max_Pa": emu.get("pressure_max_Pa"),
+        "actuators": emu.get("actuators"),
+        "faults": _faults(emu),
         "timing": timing,
         "frames": {
             "plant": frame_summary(plant_frames),
@@ -675,6 +700,32 @@ def build_result(*, spec: RunSpec, condition: Condition, run_dir: Path, bus: Bus
         "versions": versions(),
         "files": files,
     }
+
+
+def _failure(ok: bool, code: str | None, text: str | None, emu: dict, dut_early_at: dict | None) -> dict | None:
+    """What went wrong, when and at which step: ``{code, text, step, t_s, wall_s, detected_by}`` (None when ok)."""
+    if ok:
+        return None
+    ss = emu.get("safe_stop") if isinstance(emu.get("safe_stop"), Mapping) else {}
+    step, t_s = ss.get("step"), ss.get("t_s")
+    wall = None
+    if dut_early_at is not None:
+        wall = dut_early_at.get("wall_s")
+        if step is None:
+            step, t_s = dut_early_at.get("step"), dut_early_at.get("t_s")
+    by = "runner" if code in ("dut_exited", "dut_exit_code", "dut_start_failed", "wall_timeout", "operator_stop",
+                              "internal_error") and not ss else "emulator"
+    return {"code": code, "text": text, "step": step, "t_s": t_s, "wall_s": wall, "detected_by": by,
+            "emulator_reason": ss.get("reason")}
+
+
+def _faults(emu: dict) -> dict:
+    """The injected faults as the emulator scheduled and applied them, plus its fault events."""
+    f = emu.get("faults") if isinstance(emu.get("faults"), Mapping) else {}
+    events = [e for e in (emu.get("events") or []) if isinstance(e, Mapping)
+              and e.get("kind") in ("fault", "fault_end")]
+    return {"scheduled": f.get("scheduled", []), "events": events, "bus_counts": f.get("bus_counts", {}),
+            "suppressed_setpoint_steps": f.get("suppressed_setpoint_steps", 0)}
 
 
 def _metrics(emu: dict, run_dir: Path, condition: Condition) -> dict:

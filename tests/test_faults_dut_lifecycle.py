@@ -1,0 +1,141 @@
+"""DUT lifecycle faults, each with a small misbehaving DUT program (``tests/bad_dut_*.py``), real processes on a
+real udp_multicast bus through :func:`hil.orchestration.runner.run`.
+
+Each test asserts the reported reason (code, what, at which step), the plant's safe state, and that the
+recording up to the fault is intact (truth steps contiguous from 0 up to the fault step).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.kernel.conditions import get_condition
+from hil.kernel.recording import read_recording
+from hil.orchestration.runner import RunSpec, run
+
+HERE = Path(__file__).resolve().parent
+BAD_AT = 300  # the step the misbehaviour starts at (BAD_AFTER_STEPS)
+COND = get_condition("table1-1").with_overrides(duration_s=1.0, settle_s=0.2, ramp_s=0.1)
+
+
+def _run(tmp_path, program: str, *args: str, env: dict | None = None, **kw) -> dict:
+    spec = RunSpec(COND, controller=None, dut_cmd=[sys.executable, str(HERE / program), *args],
+                   out_dir=tmp_path / "runs", dut_env={"BAD_AFTER_STEPS": str(BAD_AT), **(env or {})},
+                   dut_exit_grace_s=1.0, stop_timeout_s=3.0, **kw)
+    return run(spec).result
+
+
+def _assert_safe_state(r: dict) -> None:
+    ss = r["safe_stop"]
+    assert ss is not None and ss["commands_after_V"] == {"drive_V": 0.0, "valve1_V": 0.0, "valve2_V": 0.0}
+    assert r["ok"] is False and r["exit_code"] == 3
+    assert r["failure"]["code"] == r["reason_code"] and r["failure"]["step"] == ss["step"]
+
+
+def _assert_recording_intact(r: dict, upto_step: int) -> None:
+    rec = read_recording(Path(r["run_dir"]) / "recording.mcap")
+    assert not rec.truncated
+    steps = rec.truth["step"]
+    assert steps[0] == 0 and np.all(np.diff(steps) == 1)  # contiguous, the safe-state tail included
+    assert steps[-1] >= upto_step
+    cmd = rec.command
+    assert np.all(np.isfinite(cmd["drive_V"]))
+    after = cmd["step"] >= r["safe_stop"]["step"]
+    assert np.all(cmd["drive_V"][after] == 0.0) and np.all(cmd["valve1_V"][after] == 0.0)
+
+
+def test_dut_exits_mid_run_is_named_with_exit_code_time_and_step(tmp_path):
+    r = _run(tmp_path, "bad_dut_exits.py")
+    assert r["reason_code"] == "dut_exited"
+    assert "DUT exited with exit code 3" in r["reason"] and f"step {BAD_AT}" in r["reason"]
+    assert "giving up at step 300" in r["reason"]  # the tail of its stderr
+    assert r["dut"]["exit_code"] == 3
+    _assert_safe_state(r)
+    assert r["safe_stop"]["step"] == BAD_AT
+    assert r["safe_stop"]["reason"] in ("heartbeat_timeout", "command_timeout")
+    assert r["failure"]["wall_s"] > 0
+    _assert_recording_intact(r, BAD_AT - 1)
+
+
+def test_dut_killed_by_signal_is_named_with_the_signal(tmp_path):
+    r = _run(tmp_path, "bad_dut_killed.py")
+    assert r["reason_code"] == "dut_exited"
+    assert "DUT exited with signal SIGKILL" in r["reason"] and f"step {BAD_AT}" in r["reason"]
+    assert r["dut"]["exit_code"] == -9 or r["dut"]["signal"] == 9
+    _assert_safe_state(r)
+    assert r["safe_stop"]["step"] == BAD_AT
+    _assert_recording_intact(r, BAD_AT - 1)
+
+
+def test_dut_that_stops_answering_gives_command_timeout_at_that_step(tmp_path):
+    r = _run(tmp_path, "bad_dut_hangs.py", lockstep_timeout_s=0.3, heartbeat_timeout_s=2.0)
+    assert r["reason_code"] == "command_timeout", r["reason"]
+    assert f"step {BAD_AT}" in r["reason"]
+    _assert_safe_state(r)
+    assert r["safe_stop"]["step"] == BAD_AT
+    _assert_recording_intact(r, BAD_AT - 1)
+
+
+def test_dut_that_hangs_completely_gives_heartbeat_timeout(tmp_path):
+    r = _run(tmp_path, "bad_dut_hangs.py", "--silent", lockstep_timeout_s=5.0, heartbeat_timeout_s=0.3)
+    assert r["reason_code"] == "heartbeat_timeout", r["reason"]
+    assert "no DutHeartbeat for" in r["reason"]
+    _assert_safe_state(r)
+    assert r["safe_stop"]["step"] == BAD_AT
+    assert r["notes"] and any("SIGTERM" in n for n in r["notes"])  # the hung DUT had to be stopped
+    _assert_recording_intact(r, BAD_AT - 1)
+
+
+def test_dut_that_hangs_in_realtime_gives_command_timeout_within_the_configured_periods(tmp_path):
+    r = _run(tmp_path, "bad_dut_hangs.py", mode="realtime", command_timeout_periods=200, heartbeat_timeout_s=5.0)
+    assert r["reason_code"] == "command_timeout", r["reason"]
+    assert "200 periods" in r["reason"]
+    _assert_safe_state(r)
+    # the DUT answered up to step BAD_AT - 1 (realtime misses before that are possible on a loaded machine)
+    assert r["safe_stop"]["step"] >= BAD_AT + 199
+    _assert_recording_intact(r, BAD_AT)
+
+
+@pytest.mark.parametrize("args, seen", [((), "never ready"), (("--mute",), "no DutHeartbeat at all")])
+def test_dut_that_never_gets_ready_gives_startup_timeout(tmp_path, args, seen):
+    r = _run(tmp_path, "bad_dut_never_ready.py", *args, startup_timeout_s=1.0)
+    assert r["reason_code"] == "startup_timeout", r["reason"]
+    assert seen in r["reason"]
+    assert r["safe_stop"]["step"] == 0 and r["steps"]["done"] == 0
+    assert r["exit_code"] == 3
+
+
+def test_dut_that_cannot_start_is_dut_start_failed(tmp_path):
+    spec = RunSpec(COND, controller=None, dut_cmd=[str(tmp_path / "no-such-firmware")], out_dir=tmp_path / "runs",
+                   startup_timeout_s=1.0)
+    r = run(spec).result
+    assert r["reason_code"] == "dut_start_failed" and "no-such-firmware" in r["reason"]
+    assert r["exit_code"] == 3
+
+
+def test_dut_sending_nan_and_out_of_range_commands_is_saturated_and_counted(tmp_path):
+    r = _run(tmp_path, "bad_dut_nan.py")
+    assert r["ok"] is True, r["reason"]  # saturated, never fatal, never NaN into the model
+    act = r["actuators"]
+    assert act is not None and sum(v for v in act.values()) >= 3 * (1000 - BAD_AT) * 0.9
+    assert np.isfinite(r["max_force_error_N"])
+    rec = read_recording(Path(r["run_dir"]) / "recording.mcap")
+    assert np.all(np.isfinite(rec.truth["force_N"]))
+    assert np.max(np.abs(rec.command["drive_V"])) > 10.0  # the commands as received, recorded
+    assert r["pressure_min_Pa"] is not None and r["pressure_max_Pa"] >= r["pressure_min_Pa"]
+
+
+def test_dut_flooding_the_bus_is_counted_and_the_run_completes(tmp_path):
+    r = _run(tmp_path, "bad_dut_floods.py", env={"FLOOD_PER_STEP": "8"})
+    assert r["ok"] is True, r["reason"]
+    plant = r["frames"]["plant_per_message"]
+    flood_steps = 1000 - BAD_AT
+    assert plant["DutCommand"]["stale"] >= 2 * flood_steps  # stale commands counted, ignored
+    other = r["frames"]["plant"]
+    assert other["unknown_id"] >= 2 * flood_steps and other["extended_id"] >= 2 * flood_steps
+    assert plant["DutCommand"]["corrupt"] + plant["DutCommand"]["bad_length"] >= 2 * flood_steps * 0.9
+    assert r["steps"]["done"] == 1000
