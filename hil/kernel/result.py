@@ -33,7 +33,8 @@ VERSIONED_DISTRIBUTIONS = (
 
 #: the frame counters summarised per side
 FRAME_SUMMARY_KEYS = ("sent", "received", "lost", "repeated", "stale", "corrupt", "bad_length",
-                      "unknown_id", "extended_id", "undecodable")
+                      "unknown_id", "extended_id", "remote", "error_frame", "fd_frame", "undecodable",
+                      "send_errors")
 
 
 def versions() -> dict[str, Any]:
