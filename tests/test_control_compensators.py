@@ -192,8 +192,8 @@ def test_G_xc3_coulomb_term_is_Tc_tanh_of_the_expected_pump_speed():
     from dut_adapters.reference.control import compensators as _comp
     from dut_adapters.reference.nominal import load_nominal_params
 
-    nom = load_nominal_params(overrides={"motor.T_c": 0.2})
-    paper = load_nominal_params(overrides={"motor.T_c": 0.0})
+    nom = load_nominal_params(overrides={"motor.T_c": 0.2, "control.friction_speed_source": 0})
+    paper = load_nominal_params(overrides={"motor.T_c": 0.0, "control.friction_speed_source": 0})
     v_L = 0.01  # m/s, steady ramp of x_L
     outs = []
     for n in (nom, paper):
@@ -207,3 +207,76 @@ def test_G_xc3_coulomb_term_is_Tc_tanh_of_the_expected_pump_speed():
     expected = 0.2 * _m.tanh(a_p * v_L / lp.D_p / nom["control.friction_w_rad_s"]) / (lp.K_V * lp.K_t)
     assert outs[0] - outs[1] == pytest.approx(expected, rel=1e-3)
     assert make_controller("pl", paper, 1e-3)._xc3_fric is None
+
+
+def _pl_friction_volts(overrides, meas):
+    """G_xc3's Coulomb-term volts after feeding ``meas(t)`` for 400 periods to pl."""
+    from dut_adapters.reference.control import make_controller
+    from dut_adapters.reference.nominal import load_nominal_params
+
+    ctl = make_controller("pl", load_nominal_params(overrides=overrides), 1e-3)
+    for k in range(400):
+        ctl.update(meas(k * 1e-3))
+    return ctl.last["G_xc3_friction"], ctl
+
+
+def test_G_xc3_coulomb_term_from_the_measured_motor_speed():
+    """friction_speed_source = 2 (round 3 default): T_c tanh(w_meas / w_s) / (K_V K_t), whatever x_L does."""
+    import math as _m
+
+    from dut_adapters.reference.control import Measurements
+
+    ov = {"motor.T_c": 0.2, "control.friction_speed_source": 2, "control.friction_w_rad_s": 2.0}
+    for w in (-30.0, -1.0, 0.5, 30.0):
+        y, ctl = _pl_friction_volts(ov, lambda t, w=w: Measurements(t, 0.0, 5e5, 5e5, 5e5, -0.02 * t, w))
+        lp = ctl.linear_params
+        assert y == pytest.approx(0.2 * _m.tanh(w / 2.0) / (lp.K_V * lp.K_t), rel=1e-9)
+        assert ctl.last["friction_speed_rad_s"] == w
+
+
+def test_G_xc3_coulomb_term_source_1_adds_the_force_trajectory_flow():
+    """friction_speed_source = 1: the expected speed gains (V1V2/(beta(A1V2+A2V1)) + A_p/K) dF_ref/dt / D_p + C_ip dp_ref / D_p."""
+    from dut_adapters.reference.control import Measurements
+    from dut_adapters.reference.control import compensators as _comp
+
+    rate = 2000.0  # N/s ramp of F_ref, x_L at rest
+    y, ctl = _pl_friction_volts({"motor.T_c": 0.2, "control.friction_speed_source": 1},
+                                lambda t: Measurements(t, 150.0 + rate * t, 5e5, 5e5, 5e5, 0.0, 0.0))
+    lp = ctl.linear_params
+    a_p = _comp.pump_share_area(lp)
+    c_F = (lp.V1 * lp.V2 / (lp.beta_e * (lp.A1 * lp.V2 + lp.A2 * lp.V1)) + a_p / lp.K) / lp.D_p
+    p1r, p2r = ctl.last["p1_ref_Pa"], ctl.last["p2_ref_Pa"]
+    expected = c_F * rate + lp.C_ip * (p1r - p2r) / lp.D_p
+    assert ctl.last["friction_speed_rad_s"] == pytest.approx(expected, rel=1e-3)
+
+
+def test_valve_flow_schedule_scales_the_feedforward_by_the_orifice_gain():
+    """valve_flow_schedule = 1: ff * K(op)/K(p), supply side for ff > 0, drain side for ff < 0, dp floored."""
+    import math as _m
+
+    from dut_adapters.reference.control import make_controller
+    from dut_adapters.reference.nominal import load_nominal_params
+
+    ctl = make_controller("vl", load_nominal_params(overrides={"control.valve_flow_dp_floor_Pa": 1e5}), 1e-3)
+    K_op = ctl._K_op[0]
+    K_d, p_s = ctl._K_d, ctl._p_s
+    assert ctl._flow_scale(+1.0, 2e6, K_op) == pytest.approx(K_op / (K_d * _m.sqrt(p_s - 2e6)))
+    assert ctl._flow_scale(-1.0, 2e6, K_op) == pytest.approx(K_op / (K_d * _m.sqrt(2e6)))
+    assert ctl._flow_scale(-1.0, 1e3, K_op) == pytest.approx(K_op / (K_d * _m.sqrt(1e5)))
+    capped = make_controller("vl", load_nominal_params(), 1e-3)  # default floor 3.3 MPa: scale <= 1.5
+    assert capped._flow_scale(-1.0, 5e5, K_op) == pytest.approx(K_op / (K_d * _m.sqrt(3.3e6)))
+    assert capped._flow_scale(-1.0, 5e5, K_op) < 1.51
+
+
+def test_pressure_refs_switch_at_equal_low_keep_both_refs_near_or_above_p_low():
+    """With F_switch = (A1 - A2) p_low, F_ref = 0 needs p1 ~ p_low and p2 = A1 p1 / A2; the force is kept exactly."""
+    from dut_adapters.reference.control.controllers import pressure_refs
+
+    A1, A2, pl, band = 4.909e-4, 3.369e-4, 5e5, 100.0
+    F0 = (A1 - A2) * pl
+    for F in (-2000.0, -100.0, 0.0, 40.0, F0, 150.0, 2000.0):
+        p1, p2, w = pressure_refs(F, A1, A2, pl, band, F0)
+        assert A1 * p1 - A2 * p2 == pytest.approx(F, abs=1e-9)
+        assert min(p1, p2) >= pl - 0.08 * band / A2
+    p1, p2, _ = pressure_refs(F0, A1, A2, pl, band, F0)
+    assert p1 == pytest.approx(pl) and p2 == pytest.approx(pl)

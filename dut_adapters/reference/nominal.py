@@ -96,6 +96,14 @@ KEYS = (
     Key("control.comp_filter_zeta", 0.7071067811865476, "", "damping of the compensators' 2nd-order filter", min=_POS),
     Key("control.friction_w_rad_s", 5.0, "rad/s",
         "speed scale of the tanh in G_xc3's Coulomb-torque term (expected pump speed from dx_L/dt)", min=_POS),
+    Key("control.friction_speed_source", 2.0, "",
+        "speed in G_xc3's Coulomb term: 0 A_p dx_L/dt / D_p (round 2), 1 plus the force trajectory's flow and "
+        "the pump leakage (round 3), 2 the measured motor speed", min=0.0, max=2.0),
+    Key("control.valve_flow_schedule", 1.0, "",
+        "1: scale the valve feedforward by K(op)/K(p) with the orifice law at the measured chamber pressure, "
+        "supply or drain side by the sign of the feedforward (round 3); 0: fixed gain at op.p1/op.p2", min=0.0, max=1.0),
+    Key("control.valve_flow_dp_floor_Pa", 3.3e6, "Pa",
+        "smallest pressure drop the flow scheduling assumes (bounds the gain near p_s or p_0)", min=1.0),
     Key("control.u_max_V", 10.0, "V", "command saturation", min=_POS, max=10.0),
 )
 

@@ -133,8 +133,29 @@ class PcdsController(Controller):
             # (the Coulomb term switches sign at the reversal; 11 ms late at 20 Hz is 20 mm/s at 12 mm / 2 Hz)
             tau = 2.0 * zc / (2.0 * math.pi * fc)
             self._xc3_fric = FilteredLTI([tau, 1.0, 0.0], [1.0], dt, fc, zc)
+            # round 3 option: the expected pump speed also carries the flow the force trajectory needs
+            # (compression of both chambers + the link's compliance) and the pump's leakage make-up
+            self._fric_source = int(v["control.friction_speed_source"])
+            a_p = comp.pump_share_area(lp)
+            c_F = (lp.V1 * lp.V2 / (lp.beta_e * (lp.A1 * lp.V2 + lp.A2 * lp.V1)) + a_p / lp.K) / lp.D_p
+            self._fric_F = FilteredLTI([tau * c_F, c_F, 0.0], [1.0], dt, fc, zc)
+            self._fric_leak = lp.C_ip / lp.D_p
+        # round 3 option: valve feedforward scheduled with the orifice law (eq. 20) at the measured pressure
+        self._flow_schedule = bool(v["control.valve_flow_schedule"])
+        self._K_op = comp.lm.flow_gains(lp)
+        self._K_d, self._p_s, self._p_0 = lp.K_d, lp.p_s, lp.p_0
+        self._dp_floor = v["control.valve_flow_dp_floor_Pa"]
         self.last: dict[str, float] = {}
         self.reset()
+
+    def _flow_scale(self, u_ff: float, p: float, K_op: float) -> float:
+        """``K_op / K(p)``: the orifice gain the compensator assumed over the one at pressure ``p``.
+
+        ``K(p) = K_d sqrt(p_s - p)`` when the feedforward supplies (``u_ff > 0``), ``K_d sqrt(p - p_0)``
+        when it drains; the pressure drop is floored at ``control.valve_flow_dp_floor_Pa``.
+        """
+        dp = (self._p_s - p) if u_ff > 0.0 else (p - self._p_0)
+        return K_op / (self._K_d * math.sqrt(max(dp, self._dp_floor)))
 
     def reset(self) -> None:
         for c in (self.pid_force, self.pid_p1, self.pid_p2, *self.comps.values()):
@@ -143,6 +164,7 @@ class PcdsController(Controller):
             self._ff3_torque.reset()
         if self._xc3_fric is not None:
             self._xc3_fric.reset()
+            self._fric_F.reset()
         self.last = {}
 
     def _c(self, name: str, u: float) -> float:
@@ -159,6 +181,12 @@ class PcdsController(Controller):
         ff_drive = self._c("G_xc3", m.x_L_m) + self._c("G_ff3", m.force_ref_N)
         if self._xc3_fric is not None:  # Coulomb torque the pump needs to follow x_L, same scale and sign as G_xc3
             w_x = self._fric_speed * self._xc3_fric.update(m.x_L_m)
+            w_F = self._fric_F.update(m.force_ref_N) + self._fric_leak * (p1_ref - p2_ref)
+            if self._fric_source == 1:  # x_L + the force trajectory's flow
+                w_x += w_F
+            elif self._fric_source == 2:  # measured motor speed (encoder)
+                w_x = m.motor_speed_rad_s
+            self.last["friction_speed_rad_s"] = w_x
             y = self.scale["G_xc3"] * self._fric_volts * math.tanh(w_x / self._fric_w)
             self.last["G_xc3"] += y
             self.last["G_xc3_friction"] = y
@@ -170,6 +198,9 @@ class PcdsController(Controller):
             ff_drive += y
         ff_v1 = self._c("G_xc1", m.x_L_m) - self._c("G_pc1", m.p2_Pa) + self._c("G_ff1", p1_ref)
         ff_v2 = -self._c("G_xc2", m.x_L_m) - self._c("G_pc2", m.p1_Pa) + self._c("G_ff2", p2_ref)
+        if self._flow_schedule:
+            ff_v1 *= self._flow_scale(ff_v1, m.p1_Pa, self._K_op[0])
+            ff_v2 *= self._flow_scale(ff_v2, m.p2_Pa, self._K_op[1])
         drive = self.pid_force.update(m.force_ref_N, F, ff_drive)
         v1 = self.pid_p1.update(p1_ref, m.p1_Pa, ff_v1)
         v2 = self.pid_p2.update(p2_ref, m.p2_Pa, ff_v2)
