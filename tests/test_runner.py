@@ -53,14 +53,14 @@ def test_dut_label_from_controller_or_command():
 def test_emulator_spec_carries_the_run_settings(tmp_path):
     bus = BusConfig().resolved()
     spec = RunSpec("table2-1", mode="realtime", duration_s=2.5, plant_overrides={"pump.D_p": 6e-7}, seed=3,
-                   actuation_delay_steps=1, record=False, faults=({"at_s": 1.0, "kind": "x"},))
+                   actuation_delay_steps=1, record=False, faults=({"at_s": 1.0, "kind": "actuator", "valve1_stuck_at": 0.0},))
     cond = validate(spec)
     e = emulator_spec(spec, cond, tmp_path, bus)
     assert e["condition"] == "table2-1" and e["mode"] == "realtime" and e["duration_s"] == 2.5
     assert e["plant_set"] == {"pump.D_p": 6e-7} and e["seed"] == 3 and e["actuation_delay_steps"] == 1
     assert e["no_record"] is True and e["run_dir"] == str(tmp_path)
     assert (e["bus_interface"], e["bus_channel"], e["bus_port"]) == ("udp_multicast", bus.channel, bus.port)
-    assert e["faults"] == [{"at_s": 1.0, "kind": "x"}]
+    assert e["faults"] == [{"at_s": 1.0, "kind": "actuator", "valve1_stuck_at": 0.0}]
     assert "seed" not in emulator_spec(RunSpec("table2-1"), cond, tmp_path, bus)  # None: the condition's
 
 

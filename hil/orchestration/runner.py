@@ -153,6 +153,10 @@ def validate(spec: RunSpec) -> Condition:
         raise ConfigError(f"actuation_delay_steps {spec.actuation_delay_steps!r}: must be >= 0")
     # parameter files and overrides are checked here, before any process starts, with the
     # same loaders the emulator and the reference DUT use (the orchestration sits on top of both)
+    # fault tables (the condition's and the spec's): kinds, keys and values checked now, with the emulator's parser
+    from plant_emulator.faults import parse_faults
+
+    parse_faults(list(condition.faults) + [dict(f) for f in spec.faults], spec.period_s, f"condition {condition.id}")
     if spec.plant_params is not None or spec.plant_overrides:
         from plant_emulator.params import load_plant_params
 
