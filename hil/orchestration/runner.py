@@ -156,7 +156,15 @@ def validate(spec: RunSpec) -> Condition:
     # fault tables (the condition's and the spec's): kinds, keys and values checked now, with the emulator's parser
     from plant_emulator.faults import parse_faults
 
-    parse_faults(list(condition.faults) + [dict(f) for f in spec.faults], spec.period_s, f"condition {condition.id}")
+    where = f"condition {condition.id}"
+    if condition.faults and spec.conditions_files:
+        from hil.kernel.conditions import load_conditions
+
+        files = [str(p) for p in spec.conditions_files if condition.id in load_conditions(p)]
+        if files:
+            where += f" (file {files[-1]})"
+    parse_faults(list(condition.faults), spec.period_s, where)
+    parse_faults([dict(f) for f in spec.faults], spec.period_s, "run spec faults")
     if spec.plant_params is not None or spec.plant_overrides:
         from plant_emulator.params import load_plant_params
 
