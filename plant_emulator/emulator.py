@@ -505,7 +505,8 @@ def run(prep: _Prepared, stop_request=None) -> tuple[int, dict]:
                 "plant_params": prep.params.as_dict(), "bus": prep.bus.describe(),
                 "clock": "time.perf_counter_ns() - t0 (t0 = bus opened); ticks in lockstep: planned_ns = "
                          "simulated time, actual_ns = wall", "versions": _versions(),
-            }, plant.TRUTH_NAMES[1:], batch_seconds=REALTIME_BATCH_S if cfg.mode == "realtime" else 0.05)
+            }, plant.TRUTH_NAMES[1:], batch_seconds=REALTIME_BATCH_S if cfg.mode == "realtime" else 0.05,
+                frame_signals="dbc", max_backlog=None if cfg.mode == "realtime" else 2000)
             rec_info = {"path": str(rec_path)}
         endpoint = BusEndpoint(prep.bus, "plant")
         t0 = time.perf_counter_ns()
@@ -513,9 +514,10 @@ def run(prep: _Prepared, stop_request=None) -> tuple[int, dict]:
         if cfg.mode == "realtime" and cfg.realtime_measures:
             import threading
 
-            # the recording writer shares the GIL with the loop: run it on the loop's CPU, just below it
+            # the recording writer is its own (nice) process: keep it off the loop's CPU
             helpers = [t for t in threading.enumerate() if t.name.startswith("RunRecorder")]
-            rt = apply_realtime(cpu=None if cfg.cpu == "none" else cfg.cpu, helper_threads=helpers)
+            rt = apply_realtime(cpu=None if cfg.cpu == "none" else cfg.cpu, helper_threads=helpers,
+                                helper_processes=[recorder.writer_pid] if recorder is not None else ())
         elif cfg.mode == "lockstep":
             import gc
             gc.collect()

@@ -6,7 +6,8 @@ Every step k records truth/sensors/setpoint/command/tick and two frames whose
 values are simple functions of k (see ``expected_truth``), paced at 1 kHz on
 the wall clock like the real-time emulator.  Every 10 steps it prints the last
 recorded step to stdout (flushed), so a test that kills it with SIGKILL knows
-how far the run got.
+how far the run got.  Its first line is ``writer PID`` (the recorder's
+writer process), so a test can kill that too.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ def main() -> None:
     out = sys.argv[1]
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 60_000
     with RunRecorder(out, {"condition": "fake", "period_s": PERIOD_S}, TRUTH_NAMES) as rec:
+        print(f"writer {rec.writer_pid}", flush=True)
         t0 = time.perf_counter_ns()
         for k in range(n):
             planned = t0 + int(k * PERIOD_S * 1e9)

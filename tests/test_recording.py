@@ -146,19 +146,28 @@ def test_non_finite_values_and_bad_calls_do_not_break_recording(tmp_path):
     assert rec2.recorder_stats["dropped_calls"] == 2
 
 
-def test_sigkill_leaves_readable_file_losing_less_than_a_second(tmp_path):
+@pytest.mark.parametrize("kill_writer", [False, True], ids=["caller-killed", "caller-and-writer-killed"])
+def test_sigkill_leaves_readable_file_losing_less_than_a_second(tmp_path, kill_writer):
+    """SIGKILL of the recording process: the writer process finishes the file with what it was shipped;
+    SIGKILL of both: the file reads up to its last flushed chunk.  Either way < 1 s of data is lost."""
     path = tmp_path / "recording.mcap"
     proc = subprocess.Popen([sys.executable, str(HERE / "rec_fake_run.py"), str(path)],
                             stdout=subprocess.PIPE, text=True)
     last_printed = -1
+    writer_pid = None
     try:
         deadline = time.monotonic() + 60
+        first = proc.stdout.readline().split()
+        assert first[0] == "writer", first
+        writer_pid = int(first[1])
         while last_printed < 1500:  # at least 1.5 s of data recorded
             line = proc.stdout.readline()
             assert line, "fake run ended early"
             last_printed = int(line)
             assert time.monotonic() < deadline, "fake run too slow to reach step 1500"
         os.kill(proc.pid, signal.SIGKILL)
+        if kill_writer:
+            os.kill(writer_pid, signal.SIGKILL)
         proc.wait(timeout=10)
         for line in proc.stdout:  # lines written before the kill
             last_printed = int(line)
@@ -168,10 +177,22 @@ def test_sigkill_leaves_readable_file_losing_less_than_a_second(tmp_path):
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
     last_step_run = last_printed + 9  # printed every 10 steps
+    if not kill_writer:  # the orphaned writer finishes the file on its own
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                os.kill(writer_pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.05)
 
     rec = read_recording(path)
-    assert rec.truncated
-    assert "footer" in rec.truncation
+    if kill_writer:
+        assert rec.truncated
+        assert "footer" in rec.truncation
+    else:
+        assert not rec.truncated, rec.truncation
+        assert "without close()" in rec.recorder_stats["note"]
     steps = rec.truth["step"]
     assert len(steps) > 0
     np.testing.assert_array_equal(steps, np.arange(len(steps)))  # contiguous from 0

@@ -200,6 +200,7 @@ def apply_realtime(
     switch_interval_s: float | None = 0.0001,
     helper_threads: Sequence[threading.Thread] = (),
     helper_priority: int = 5,
+    helper_processes: Sequence[int] = (),
 ) -> RealtimeMeasures:
     """Apply the real-time measures Linux permits to the *calling thread*/process.
 
@@ -222,6 +223,11 @@ def apply_realtime(
       GIL* -- on a loaded machine that preemption is what stalls the loop for
       milliseconds.  Measured on 2 shared cores under load: tick lateness p99
       3 ms -> 0.4 ms with recording on.
+
+    * ``helper_processes``: pids of helper processes (the recording writer
+      process): moved to the CPUs *other* than the loop's (when there are
+      any), so their work never lands on the loop's CPU; they keep their
+      (nice) SCHED_OTHER priority, below the loop's FIFO.
 
     Nothing here raises: each measure that fails lands in ``skipped`` with
     the reason (e.g. ``EPERM`` without CAP_SYS_NICE), and the run goes on.
@@ -323,4 +329,27 @@ def apply_realtime(
                 m.skipped[f"helper_thread {t.name}"] = f"{type(err).__name__}: {err}"
         if done:
             m.applied["helper_threads"] = done
+    if helper_processes:
+        done = []
+        cpus = m.applied.get("cpu_affinity")
+        for pid in helper_processes:
+            try:
+                old_aff = os.sched_getaffinity(pid)
+                others = set(old_aff) - set(cpus or ())
+                if cpus and others:
+                    os.sched_setaffinity(pid, others)
+                    m._undo.append(lambda pid=pid, a=old_aff: _set_affinity_quiet(pid, a))
+                done.append({"pid": int(pid), "cpus": sorted(others if cpus and others else old_aff),
+                             "nice": os.getpriority(os.PRIO_PROCESS, pid)})
+            except (OSError, ValueError) as err:
+                m.skipped[f"helper_process {pid}"] = f"{type(err).__name__}: {err}"
+        if done:
+            m.applied["helper_processes"] = done
     return m
+
+
+def _set_affinity_quiet(pid: int, cpus) -> None:
+    try:
+        os.sched_setaffinity(pid, cpus)
+    except OSError:  # the helper already exited
+        pass

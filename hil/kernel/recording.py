@@ -19,21 +19,26 @@ Layout decisions
   ...}``.  Every sample keeps its own step number and timestamp.  The message's
   MCAP ``log_time`` is the time of its first sample, ``publish_time`` that of
   its last.
-* **Off the caller's thread.**  Every recording call only puts one small tuple
-  on a :class:`queue.SimpleQueue` (no JSON, no I/O, no locks held); a daemon
-  thread drains the queue, builds the column batches, encodes JSON, and writes
-  through :class:`mcap.writer.Writer`.  Recording calls never raise; a call
-  whose arguments cannot be captured is counted in ``dropped`` (see the
-  summary) instead.
+* **Off the caller's interpreter.**  Every recording call only appends the
+  raw values to flat column buffers (``array`` objects; frames as raw
+  id/dlc/bytes/status codes); about every 20 ms of wall time the caller
+  ships the buffered bytes as one block through a pipe to a child *writer
+  process*, which re-derives decoded frame signals from the raw bytes with
+  the DBC (``frame_signals="dbc"``), builds the column batches, encodes
+  JSON and writes through :class:`mcap.writer.Writer`.  The emulator's
+  interpreter does no JSON and no file I/O, and shares no GIL with the
+  writer.  Recording calls never raise; a call whose arguments cannot be
+  stored is counted in ``dropped`` (see the summary) instead.
 * **Crash safety.**  The writer closes an MCAP chunk and flushes the file to the
   operating system whenever ``chunk_seconds`` (default 0.25 s) of data or
-  ``chunk_seconds`` of wall-clock time have passed since the last flush.  A
-  process killed with SIGKILL therefore leaves a file that
-  :func:`read_recording` reads up to the last flushed chunk: the loss is at
-  most ``chunk_seconds`` of data plus whatever was still queued (the queue is
-  near empty when the writer keeps up; the summary records the largest
-  backlog seen).  With the defaults: well under a second of data.  An
-  operating-system crash or power loss can lose more (no ``fsync`` per chunk).
+  ``chunk_seconds`` of wall-clock time have passed since the last flush.  If
+  the *caller* is killed (SIGKILL), the writer sees the pipe close, writes
+  everything it was shipped and closes the file properly (summary ``None``,
+  a ``note`` in the recorder stats): the loss is what the caller had not
+  shipped yet, at most ~20 ms of wall time.  If both processes are killed,
+  :func:`read_recording` reads the file up to the last flushed chunk: at
+  most ``chunk_seconds`` of data plus what was in the pipe.  An
+  operating-system crash or power loss can lose more (no ``fsync``).
 
 Times: ``t_ns`` of frames and events, and ``planned_ns`` / ``actual_ns`` of ticks
 are nanoseconds on the run's clock (the emulator's choice, documented in
@@ -49,10 +54,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import queue
+import pickle
+import signal
+import subprocess
 import sys
+import tempfile
 import threading
 import time
+from array import array
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -96,11 +105,7 @@ TOPICS = (
     TOPIC_SUMMARY,
 )
 
-# Item kinds put on the queue (small ints: cheap to build and to dispatch).
-_K_FRAME, _K_TICK, _K_TRUTH, _K_SENSORS, _K_SETPOINT, _K_COMMAND, _K_EVENT, _K_STOP = range(8)
-
 _METADATA_RECORD_NAME = "hil.run"
-_POLL_S = 0.01  # writer thread's polling period when the queue is empty, s
 
 
 # ---------------------------------------------------------------------------
@@ -267,22 +272,31 @@ def _dumps(obj: Any) -> bytes:
 
 
 # ---------------------------------------------------------------------------
-# Writer
+# Writer: the caller's side (RunRecorder) only appends raw rows to flat column
+# buffers and ships them, every <= _SEND_WALL_NS of wall time, as one pickled
+# block of raw bytes through a pipe to a child process (_writer_main), which
+# re-derives decoded frame signals from the raw bytes (DBC), builds the column
+# batches, encodes JSON and writes the MCAP file.
 
+_SEND_WALL_NS = 20_000_000  # the caller ships its buffered rows at least this often (wall clock)
+_SEND_CALLS = 1024  # ... and whenever this many calls are buffered
+_SEND_LATE_NS = 80_000_000  # frame()/tick() ship only when this much later (no set-points: start-up, safe stop)
+_PIPE_BYTES_REALTIME = 1 << 20  # pipe capacity asked for in realtime (non-blocking writes)
+_PENDING_LIMIT_BYTES = 64 << 20  # realtime: more than this unsent -> blocks are dropped (counted)
+_F_SETPIPE_SZ = 1031
 
-class _Batch:
-    """Rows of one column topic waiting to be encoded as one message."""
-
-    __slots__ = ("rows", "t0_ns", "t1_ns")
-
-    def __init__(self) -> None:
-        self.rows: list = []
-        self.t0_ns = 0
-        self.t1_ns = 0
+_STEP_TOPICS = (TOPIC_TRUTH, TOPIC_SENSORS, TOPIC_SETPOINT, TOPIC_COMMAND)
+_STEP_NAMES = {
+    TOPIC_SENSORS: ("p1_mV", "p2_mV", "ptank_mV", "xL_mV", "motor_speed_rpm"),
+    TOPIC_SETPOINT: ("force_ref_N", "x_L_ref_m"),
+    TOPIC_COMMAND: ("drive_V", "valve1_V", "valve2_V", "answered_step", "latency_us"),
+}
+_FRAME_INTS = 8  # t_ns, direction code, arbitration_id, is_extended, dlc, name code, status code, n data bytes
+_TICK_INTS = 5  # step, planned_ns, actual_ns, lateness_ns, overrun
 
 
 class RunRecorder:
-    """Write one run's ``recording.mcap`` from a background thread.
+    """Write one run's ``recording.mcap`` through a child writer process.
 
     Parameters
     ----------
@@ -291,30 +305,36 @@ class RunRecorder:
     metadata
         Run metadata (JSON-serialisable values).  Written as the first message of
         ``/run/metadata`` and as the MCAP metadata record ``hil.run`` (values as
-        JSON strings), and flushed to disk immediately.
+        JSON strings).
     truth_names
         Names of the values passed to :meth:`truth`, in order, with unit suffixes
         (``force_N``, ``p1_Pa``, ``x_p_m``, ...).  They become the columns of
         ``/plant/truth``.
     chunk_seconds
         Largest amount of data (and of wall-clock time) between two flushes of
-        the file: the bound on what a killed process loses.  At most 0.25 s is
-        recommended; values above 1 s are rejected.
+        the file by the writer: with the caller's shipping period (20 ms wall),
+        the bound on what a killed run loses.  Values above 1 s are rejected.
     batch_seconds
         Largest span of samples in one message of a column topic (at most
         ``chunk_seconds``).
-
     max_backlog
-        Lockstep only: if set, :meth:`tick` waits while more than this many calls
-        are queued, so the writer can never fall further behind and the
-        crash-loss bound holds even when the writer is slower than the emulator
-        (about 10 queued calls per step: ``max_backlog=2000`` keeps the backlog
-        under ~0.2 s of data at 1 kHz).  Leave ``None`` (never wait) in realtime.
+        Lockstep: if set, the caller ships its rows at least every
+        ``max_backlog // 2`` calls and writes to the pipe *blocking*, so a writer
+        slower than the emulator holds the emulator back (the crash-loss bound
+        holds).  ``None`` (realtime): writes never block; rows the pipe cannot
+        take yet wait in memory.
+    frame_signals
+        ``"given"``: :meth:`frame` records the ``signals`` dict the caller passes
+        (shipped by pickle).  ``"dbc"``: the argument is ignored and the writer
+        decodes the raw bytes with the project DBC
+        (:func:`hil.kernel.protocol.codec.default_protocol`): the signals of
+        frames with status ``ok`` are the physical values on the wire (incl.
+        CRC and Counter); others get null.  Cheapest for the caller.
 
-    All recording methods only enqueue: they are cheap, never block on I/O and
-    never raise.  Arguments are captured by value for sequences (``values`` is
-    copied); ``signals`` and ``detail`` dicts are captured by reference, so do
-    not mutate them after the call.
+    All recording methods only append to preallocated-style flat buffers
+    (``array`` columns): no JSON, no locks, no I/O except one pipe write per
+    ~20 ms; they never raise (a call whose arguments cannot be stored is
+    counted in ``dropped``).  Arguments are copied at call time.
     """
 
     def __init__(
@@ -326,11 +346,12 @@ class RunRecorder:
         chunk_seconds: float = 0.25,
         batch_seconds: float = 0.05,
         max_backlog: int | None = None,
+        frame_signals: str = "given",
     ) -> None:
-        from mcap.writer import CompressionType, Writer
-
         if not (0 < chunk_seconds <= 1.0):
             raise RecordingError(f"RunRecorder: chunk_seconds={chunk_seconds!r} must be in (0, 1] s")
+        if frame_signals not in ("given", "dbc"):
+            raise RecordingError(f"RunRecorder: frame_signals={frame_signals!r} must be 'given' or 'dbc'")
         self.path = Path(path)
         self.truth_names = tuple(str(n) for n in truth_names)
         if len(set(self.truth_names)) != len(self.truth_names) or {"step", "t_s"} & set(self.truth_names):
@@ -338,35 +359,22 @@ class RunRecorder:
                                  "and must not contain 'step' or 't_s'")
         self.chunk_seconds = float(chunk_seconds)
         self.batch_seconds = float(min(batch_seconds, chunk_seconds))
-        self._chunk_ns = int(self.chunk_seconds * 1e9)
-        self._batch_ns = int(self.batch_seconds * 1e9)
         self._closed = False
         self._close_lock = threading.Lock()
-        self._error: BaseException | None = None
         self.dropped = 0
-        self._counts = {t: 0 for t in TOPICS}
-        self._max_backlog = 0
-        self._flushes = 0
-        self._max_backlog_wait = None if max_backlog is None else max(1, int(max_backlog))
         self.backpressure_waits = 0
+        self._max_backlog = 0
+        self._blocks_dropped = 0
+        self._given = frame_signals == "given"
+        self._blocking = max_backlog is not None
+        self._send_calls = _SEND_CALLS if max_backlog is None else max(1, min(_SEND_CALLS, int(max_backlog) // 2))
+        self._final_stats: dict | None = None
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")
+            open(self.path, "wb").close()  # fail here, in the caller, if the file cannot be made
         except OSError as err:
             raise RecordingError(f"RunRecorder: cannot create {str(self.path)!r}: {err}") from err
-        # Chunks are closed by our own flush policy, never by size.
-        self._writer = Writer(self._file, chunk_size=1 << 30, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="pcds-hil recording v%d" % SCHEMA_VERSION)
-        self._channels: dict[str, int] = {}
-        for topic, (name, schema) in _schemas(self.truth_names).items():
-            sid = self._writer.register_schema(name=name, encoding="jsonschema",
-                                               data=json.dumps(schema, indent=1).encode())
-            chan_meta = {"schema_version": str(SCHEMA_VERSION)}
-            if topic == TOPIC_TRUTH:
-                chan_meta["truth_names"] = json.dumps(list(self.truth_names))
-            self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=sid, metadata=chan_meta)
 
         meta = dict(metadata)
         meta.setdefault("schema_version", SCHEMA_VERSION)
@@ -374,17 +382,32 @@ class RunRecorder:
         meta["chunk_seconds"] = self.chunk_seconds
         meta["batch_seconds"] = self.batch_seconds
         self.metadata = meta
-        self._writer.add_metadata(_METADATA_RECORD_NAME, {
-            str(k): v if isinstance(v, str) else _dumps(v).decode() for k, v in meta.items()})
-        self._add(TOPIC_METADATA, 0, 0, _dumps(meta))
-        self._writer.flush()
+        try:
+            meta_json = _dumps(meta)
+        except (TypeError, ValueError) as err:
+            raise RecordingError(f"RunRecorder: metadata is not JSON-serialisable: {err}") from err
 
-        self._q: queue.SimpleQueue = queue.SimpleQueue()
-        self._put = self._q.put
-        self._batches = {t: _Batch() for t in (TOPIC_FRAMES, TOPIC_TRUTH, TOPIC_SENSORS,
-                                               TOPIC_SETPOINT, TOPIC_COMMAND, TOPIC_TICK)}
-        self._thread = threading.Thread(target=self._run, name=f"RunRecorder({self.path.name})", daemon=True)
-        self._thread.start()
+        self._stderr = tempfile.TemporaryFile()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", "from hil.kernel.recording import _writer_main; _writer_main()"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, close_fds=True)
+        self.writer_pid = self._proc.pid
+        self._fd = self._proc.stdin.fileno()
+        if not self._blocking:
+            try:
+                import fcntl
+                fcntl.fcntl(self._fd, _F_SETPIPE_SZ, _PIPE_BYTES_REALTIME)
+            except OSError:
+                pass
+            os.set_blocking(self._fd, False)
+        self._pending = bytearray()
+        self._reset_buffers()
+        self._codes: dict = {}
+        self._strings: list = []
+        self._write_record({"kind": "init", "path": str(self.path), "truth_names": self.truth_names,
+                            "chunk_seconds": self.chunk_seconds, "batch_seconds": self.batch_seconds,
+                            "metadata_json": meta_json, "frame_signals": frame_signals})
+        self._next_send_ns = time.perf_counter_ns() + _SEND_WALL_NS
 
     # -- context manager ------------------------------------------------------
     def __enter__(self) -> "RunRecorder":
@@ -393,39 +416,148 @@ class RunRecorder:
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close()
 
-    # -- hot path: enqueue only ---------------------------------------------
+    # -- caller's buffers -----------------------------------------------------
+    def _reset_buffers(self) -> None:
+        self._cols = {t: array("d") for t in _STEP_TOPICS}
+        self._truth_b = self._cols[TOPIC_TRUTH]
+        self._sens_b = self._cols[TOPIC_SENSORS]
+        self._set_b = self._cols[TOPIC_SETPOINT]
+        self._cmd_b = self._cols[TOPIC_COMMAND]
+        self._tick_b = array("q")
+        self._frame_b = array("q")
+        self._frame_data = bytearray()
+        self._frame_sig: list = []
+        self._events: list = []
+        self._calls = 0
+
+    def _code(self, s) -> int:
+        if s is None:
+            return -1
+        c = self._codes.get(s)
+        if c is None:
+            c = len(self._strings)
+            self._strings.append(str(s))
+            self._codes[s] = c
+        return c
+
+    def _write_record(self, obj) -> None:
+        payload = pickle.dumps(obj, protocol=5)
+        head = len(payload).to_bytes(4, "little")
+        if not self._pending:  # the usual case: straight into the pipe, no copy
+            try:
+                n = os.writev(self._fd, (head, payload))
+            except BlockingIOError:
+                n = 0
+            except OSError:
+                self._closed = True  # the writer died; close() reports it
+                return
+            if n == len(head) + len(payload):
+                return
+            self._pending += (head + payload)[n:]
+        else:
+            self._pending += head
+            self._pending += payload
+        self._push()
+
+    def _push(self) -> None:
+        """Write as much of the pending bytes as the pipe takes (all of it when blocking)."""
+        pend = self._pending
+        while pend:
+            try:
+                n = os.write(self._fd, pend)
+            except BlockingIOError:
+                if len(pend) > _PENDING_LIMIT_BYTES:
+                    self._blocks_dropped += 1
+                    self._pending = bytearray()
+                return
+            except (BrokenPipeError, OSError):
+                self._pending = bytearray()
+                self._closed = True  # the writer died; close() reports it
+                return
+            del pend[:n]
+            if pend and self._blocking:
+                self.backpressure_waits += 1
+
+    def _send(self) -> None:
+        """Ship the buffered rows as one block (raw column bytes) to the writer."""
+        self._next_send_ns = time.perf_counter_ns() + _SEND_WALL_NS
+        if self._calls > self._max_backlog:
+            self._max_backlog = self._calls
+        if not self._calls:
+            if self._pending:
+                self._push()
+            return
+        sig = self._frame_sig if self._given else None
+        block = {"kind": "block", "strings": self._strings,
+                 "step": {t: self._cols[t].tobytes() for t in _STEP_TOPICS if self._cols[t]},
+                 "tick": self._tick_b.tobytes(), "frame": self._frame_b.tobytes(),
+                 "frame_data": bytes(self._frame_data), "frame_signals": sig, "events": self._events}
+        self._reset_buffers()
+        try:
+            self._write_record(block)
+        except Exception:  # noqa: BLE001 - e.g. an unpicklable signals dict: retry without them
+            block["frame_signals"] = [s if _picklable(s) else None for s in (sig or ())] or None
+            try:
+                self._write_record(block)
+            except Exception:  # noqa: BLE001
+                self._blocks_dropped += 1
+
+    # -- hot path -------------------------------------------------------------
     def frame(self, t_ns: int, direction: str, arbitration_id: int, is_extended: bool, dlc: int,
               data: bytes, name: str | None, signals: dict | None, status: str = "ok") -> None:
         """Record one CAN frame (``direction`` 'rx'/'tx' as seen by the plant)."""
         if self._closed:
             return
         try:
-            self._put((_K_FRAME, t_ns, direction, arbitration_id, is_extended, dlc, bytes(data),
-                       name, signals, status))
+            raw = bytes(data)
+            codes = self._codes
+            d = codes.get(direction)
+            if d is None:
+                d = self._code(direction)
+            nm = codes.get(name) if name is not None else -1
+            if nm is None:
+                nm = self._code(name)
+            st = codes.get(status)
+            if st is None:
+                st = self._code(status)
+            self._frame_b.fromlist([int(t_ns), d, int(arbitration_id), 1 if is_extended else 0, int(dlc), nm, st,
+                                    len(raw)])
+            self._frame_data += raw
+            if self._given:
+                self._frame_sig.append(signals)
+            self._calls += 1
         except Exception:  # noqa: BLE001 - never raise on the hot path
             self.dropped += 1
+        if self._calls >= self._send_calls or time.perf_counter_ns() >= self._next_send_ns + _SEND_LATE_NS:
+            self._send()
 
     def tick(self, step: int, planned_ns: int, actual_ns: int, lateness_ns: int, overrun: bool) -> None:
         """Record the timing of one emulator tick."""
         if self._closed:
             return
-        self._put((_K_TICK, step, planned_ns, actual_ns, lateness_ns, overrun))
-        limit = self._max_backlog_wait
-        if limit is not None and self._q.qsize() > limit:
-            self.backpressure_waits += 1
-            while self._q.qsize() > limit // 2 and self._thread.is_alive():
-                time.sleep(0.0005)
+        try:
+            self._tick_b.fromlist([int(step), int(planned_ns), int(actual_ns), int(lateness_ns), 1 if overrun else 0])
+            self._calls += 1
+        except Exception:  # noqa: BLE001
+            self.dropped += 1
+        if self._calls >= self._send_calls or time.perf_counter_ns() >= self._next_send_ns + _SEND_LATE_NS:
+            self._send()
 
     def truth(self, step: int, t_s: float, values: Sequence[float]) -> None:
         """Record the true plant values of one step, in the order of ``truth_names``."""
         if self._closed:
             return
         try:
-            try:
-                vals = values.tolist()  # numpy array: one C call, plain floats
-            except AttributeError:
-                vals = tuple(values)
-            self._put((_K_TRUTH, step, t_s, vals))
+            n = len(self.truth_names)
+            if isinstance(values, np.ndarray) and values.dtype == np.float64 and values.shape == (n,):
+                self._truth_b.fromlist([step, t_s])
+                self._truth_b.frombytes(values.tobytes())
+            else:
+                vals = [float(v) for v in values]
+                if len(vals) != n:  # wrong length from the caller: pad with NaN (null) / cut
+                    vals = (vals + [math.nan] * n)[:n]
+                self._truth_b.fromlist([step, t_s] + vals)
+            self._calls += 1
         except Exception:  # noqa: BLE001
             self.dropped += 1
 
@@ -434,193 +566,338 @@ class RunRecorder:
         """Record the emulated sensor values sent in one step."""
         if self._closed:
             return
-        self._put((_K_SENSORS, step, t_s, (p1_mV, p2_mV, ptank_mV, xL_mV, motor_speed_rpm)))
+        try:
+            self._sens_b.fromlist([step, t_s, p1_mV, p2_mV, ptank_mV, xL_mV, motor_speed_rpm])
+            self._calls += 1
+        except Exception:  # noqa: BLE001
+            self.dropped += 1
 
     def setpoint(self, step: int, t_s: float, force_ref_N: float, x_L_ref_m: float) -> None:
         """Record the condition's set-points of one step."""
         if self._closed:
             return
-        self._put((_K_SETPOINT, step, t_s, (force_ref_N, x_L_ref_m)))
+        try:
+            self._set_b.fromlist([step, t_s, force_ref_N, x_L_ref_m])
+            self._calls += 1
+        except Exception:  # noqa: BLE001
+            self.dropped += 1
+        # shipping happens here: the emulator records the set-point after the step's frames went out
+        if self._calls >= self._send_calls or time.perf_counter_ns() >= self._next_send_ns:
+            self._send()
 
     def command(self, step: int, t_s: float, drive_V: float, valve1_V: float, valve2_V: float,
                 answered_step: int | None, latency_us: float | None) -> None:
-        """Record the commands as applied in one step."""
+        """Record the commands as applied in one step (``None`` answered_step / latency_us: null)."""
         if self._closed:
             return
-        self._put((_K_COMMAND, step, t_s, (drive_V, valve1_V, valve2_V, answered_step, latency_us)))
+        try:
+            self._cmd_b.fromlist([step, t_s, drive_V, valve1_V, valve2_V,
+                                  math.nan if answered_step is None else answered_step,
+                                  math.nan if latency_us is None else latency_us])
+            self._calls += 1
+        except Exception:  # noqa: BLE001
+            self.dropped += 1
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
-        """Record a discrete event (DUT state change, safe stop, injected fault, ...)."""
+        """Record a discrete event (DUT state change, safe stop, injected fault, ...); shipped at once."""
         if self._closed:
             return
-        self._put((_K_EVENT, t_ns, kind, detail))
+        try:
+            self._events.append(pickle.dumps((int(t_ns), str(kind), detail), protocol=5))
+        except Exception:  # noqa: BLE001 - unpicklable detail: keep the event, detail as text
+            try:
+                self._events.append(pickle.dumps((int(t_ns), str(kind), {"repr": repr(detail)}), protocol=5))
+            except Exception:  # noqa: BLE001
+                self.dropped += 1
+                return
+        self._calls += 1
+        self._send()
 
     # -- closing ----------------------------------------------------------------
     def close(self, summary: dict | None = None) -> None:
-        """Write everything queued, a ``/run/summary`` message and the MCAP summary section.
+        """Ship everything buffered, then let the writer write ``/run/summary`` and the MCAP summary.
 
         Safe to call twice (the second call does nothing).  Raises
-        :class:`RecordingError` if the background writer failed.
+        :class:`RecordingError` if the writer process failed.
         """
         with self._close_lock:
-            if self._closed:
+            if self._final_stats is not None or getattr(self, "_close_started", False):
                 return
-            self._closed = True
-        self._put((_K_STOP, summary))
-        self._thread.join()
-        if self._error is not None:
-            raise RecordingError(f"RunRecorder: writing {str(self.path)!r} failed: "
-                                 f"{self._error!r}") from self._error
+            self._close_started = True
+        died = self._closed  # the pipe broke earlier: the writer is gone
+        self._closed = True
+        if not died:
+            self._send()
+            self._blocking = True
+            try:
+                os.set_blocking(self._fd, True)
+            except OSError:
+                pass
+            caller = {"dropped_calls": self.dropped, "max_queue_backlog": self._max_backlog,
+                      "backpressure_waits": self.backpressure_waits, "blocks_dropped": self._blocks_dropped}
+            try:
+                self._write_record({"kind": "stop", "summary": summary, "caller": caller})
+            except Exception:  # noqa: BLE001 - unpicklable summary
+                self._write_record({"kind": "stop", "summary": {"repr": repr(summary)}, "caller": caller})
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        out = self._proc.stdout.read()
+        code = self._proc.wait()
+        self._proc.stdout.close()
+        self._stderr.seek(0)
+        err_text = self._stderr.read().decode(errors="replace").strip()
+        self._stderr.close()
+        try:
+            self._final_stats = json.loads(out.decode() or "null")
+        except ValueError:
+            self._final_stats = None
+        if code != 0 or died or self._final_stats is None:
+            self._final_stats = self._final_stats or {}
+            raise RecordingError(f"RunRecorder: writing {str(self.path)!r} failed: writer process exit code "
+                                 f"{code}: {err_text[-2000:] or 'no message'}")
 
     @property
     def stats(self) -> dict:
         """The recorder's own counts (messages per topic, flushes, dropped calls, largest backlog)."""
-        return {"messages": dict(self._counts), "flushes": self._flushes, "dropped_calls": self.dropped,
+        if self._final_stats:
+            return dict(self._final_stats)
+        return {"messages": {}, "flushes": 0, "dropped_calls": self.dropped,
                 "max_queue_backlog": self._max_backlog, "backpressure_waits": self.backpressure_waits}
 
-    # -- writer thread ------------------------------------------------------------
-    def _add(self, topic: str, log_ns: int, pub_ns: int, data: bytes) -> None:
-        self._writer.add_message(channel_id=self._channels[topic], log_time=max(0, int(log_ns)),
-                                 publish_time=max(0, int(pub_ns)), data=data,
-                                 sequence=self._counts[topic])
-        self._counts[topic] += 1
 
-    def _emit(self, topic: str) -> None:
-        b = self._batches[topic]
-        if not b.rows:
+def _picklable(obj) -> bool:
+    try:
+        pickle.dumps(obj, protocol=5)
+        return True
+    except Exception:  # noqa: BLE001
+        return False
+
+
+# ---------------------------------------------------------------------------
+# Writer process
+
+
+def _json_floats(col: np.ndarray) -> list:
+    """A float column as a JSON-ready list (non-finite -> None)."""
+    lst = col.tolist()
+    if not np.isfinite(col).all():
+        lst = [x if math.isfinite(x) else None for x in lst]
+    return lst
+
+
+def _json_ints(col: np.ndarray) -> list:
+    """A float column holding integers (NaN = null) as a JSON-ready list."""
+    ok = np.isfinite(col)
+    if ok.all():
+        return col.astype(np.int64).tolist()
+    return [int(x) if f else None for x, f in zip(col.tolist(), ok.tolist())]
+
+
+class _Writer:
+    """The child's state: MCAP writer, pending rows per topic, flush policy."""
+
+    def __init__(self, init: dict) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self.path = init["path"]
+        self.truth_names = tuple(init["truth_names"])
+        self.chunk_ns = int(init["chunk_seconds"] * 1e9)
+        self.chunk_s = float(init["chunk_seconds"])
+        self.batch_ns = int(init["batch_seconds"] * 1e9)
+        self.derive = init["frame_signals"] == "dbc"
+        self.proto = None
+        if self.derive:
+            from hil.kernel.protocol.codec import default_protocol
+            self.proto = default_protocol()
+        self.file = open(self.path, "wb")
+        self.w = Writer(self.file, chunk_size=1 << 30, compression=CompressionType.ZSTD)
+        self.w.start(profile="", library="pcds-hil recording v%d" % SCHEMA_VERSION)
+        self.channels: dict[str, int] = {}
+        for topic, (name, schema) in _schemas(self.truth_names).items():
+            sid = self.w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema, indent=1).encode())
+            chan_meta = {"schema_version": str(SCHEMA_VERSION)}
+            if topic == TOPIC_TRUTH:
+                chan_meta["truth_names"] = json.dumps(list(self.truth_names))
+            self.channels[topic] = self.w.register_channel(topic=topic, message_encoding="json", schema_id=sid,
+                                                           metadata=chan_meta)
+        meta = json.loads(init["metadata_json"])
+        self.w.add_metadata(_METADATA_RECORD_NAME, {
+            str(k): v if isinstance(v, str) else _dumps(v).decode() for k, v in meta.items()})
+        self.counts = {t: 0 for t in TOPICS}
+        self.last_ns = 0
+        self.flushes = 0
+        self.dropped = 0
+        self.add(TOPIC_METADATA, 0, 0, init["metadata_json"])
+        self.w.flush()
+        self.ncols = {TOPIC_TRUTH: 2 + len(self.truth_names), **{t: 2 + len(n) for t, n in _STEP_NAMES.items()}}
+        # pending rows: step topics as 2-D float arrays, ticks as int rows, frames as a list of row dicts
+        self.rows: dict[str, list] = {t: [] for t in (*_STEP_TOPICS, TOPIC_TICK, TOPIC_FRAMES)}
+        self.flush_mark: dict[int, int] = {}
+        self.last_flush_wall = time.monotonic()
+        self.dirty = False
+
+    def add(self, topic: str, log_ns: int, pub_ns: int, data: bytes) -> None:
+        self.w.add_message(channel_id=self.channels[topic], log_time=max(0, int(log_ns)),
+                           publish_time=max(0, int(pub_ns)), data=data, sequence=self.counts[topic])
+        self.counts[topic] += 1
+        self.last_ns = max(self.last_ns, int(pub_ns))
+
+    # -- incoming blocks ------------------------------------------------------
+    def block(self, b: dict) -> None:
+        strings = b["strings"]
+        for topic, raw in b["step"].items():
+            a = np.frombuffer(raw, dtype=np.float64)
+            self._append(topic, a.reshape(-1, self.ncols[topic]), 0)
+        if b["tick"]:
+            self._append(TOPIC_TICK, np.frombuffer(b["tick"], dtype=np.int64).reshape(-1, _TICK_INTS), 2)
+        if b["frame"]:
+            self._frames(np.frombuffer(b["frame"], dtype=np.int64).reshape(-1, _FRAME_INTS), b["frame_data"],
+                         b["frame_signals"], strings)
+        for ev in b["events"]:
+            t_ns, kind, detail = pickle.loads(ev)
+            self.add(TOPIC_EVENTS, t_ns, t_ns, _dumps({"t_ns": t_ns, "kind": kind, "detail": detail}))
+            self._mark(1, t_ns)
+        self._maybe_flush()
+
+    def _frames(self, ints: np.ndarray, data: bytes, sigs, strings: list) -> None:
+        offs = np.concatenate([[0], np.cumsum(ints[:, 7])]).tolist()
+        name_of = lambda c: None if c < 0 else strings[c]  # noqa: E731
+        rows = []
+        decode = self.proto.decode_raw if self.derive else None
+        for i, r in enumerate(ints.tolist()):
+            t, d, aid, ext, dlc, nm, st, _ = r
+            raw = data[offs[i]:offs[i + 1]]
+            if decode is not None:
+                dec = decode(aid, raw, is_extended_id=bool(ext))
+                sig = dec.signals if dec.status == "ok" else None
+            else:
+                sig = sigs[i] if sigs is not None and i < len(sigs) else None
+            rows.append((t, name_of(d), aid, bool(ext), dlc, raw.hex(), name_of(nm), sig, name_of(st)))
+        if rows:
+            self.rows[TOPIC_FRAMES].append(rows)
+            self._split(TOPIC_FRAMES)
+            self._mark(1, rows[-1][0])
+
+    def _append(self, topic: str, a: np.ndarray, clock: int) -> None:
+        if not len(a):
             return
-        rows = b.rows
-        b.rows = []
+        self.rows[topic].append(a)
+        self._split(topic)
+        self._mark(clock, int(self._times(topic, a)[-1]))
+
+    def _times(self, topic: str, a) -> np.ndarray:
+        if topic == TOPIC_TICK:
+            return a[:, 1]
+        return np.round(a[:, 1] * 1e9).astype(np.int64)
+
+    def _mark(self, clock: int, now_ns: int) -> None:
+        self.dirty = True
+        self.flush_mark.setdefault(clock, now_ns)
+        if now_ns - self.flush_mark[clock] >= self.chunk_ns:
+            self._flush()
+
+    def _split(self, topic: str, final: bool = False) -> None:
+        """Emit every complete batch (<= batch_seconds span) of ``topic``; keep the last one unless ``final``."""
+        parts = self.rows[topic]
+        if not parts:
+            return
         if topic == TOPIC_FRAMES:
-            t, d, aid, ext, dlc, data, name, sig, st = zip(*rows)
-            msg = {"t_ns": list(t), "direction": list(d), "arbitration_id": list(aid),
-                   "is_extended": [bool(x) for x in ext], "dlc": list(dlc),
-                   "data_hex": [x.hex() for x in data], "name": list(name), "signals": list(sig),
-                   "status": list(st)}
-        elif topic == TOPIC_TICK:
-            s, pl, ac, la, ov = zip(*rows)
-            msg = {"step": list(s), "planned_ns": list(pl), "actual_ns": list(ac),
-                   "lateness_ns": list(la), "overrun": [bool(x) for x in ov]}
+            rows = [r for p in parts for r in p]
+            t = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
         else:
-            steps, ts, vals = zip(*rows)
-            names = {TOPIC_TRUTH: self.truth_names,
-                     TOPIC_SENSORS: ("p1_mV", "p2_mV", "ptank_mV", "xL_mV", "motor_speed_rpm"),
-                     TOPIC_SETPOINT: ("force_ref_N", "x_L_ref_m"),
-                     TOPIC_COMMAND: ("drive_V", "valve1_V", "valve2_V", "answered_step", "latency_us"),
-                     }[topic]
-            msg = {"step": list(steps), "t_s": list(ts)}
-            n = len(names)
-            cols = list(zip(*vals)) if vals and n else [()] * n
+            rows = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            t = self._times(topic, rows)
+        group = (t - t[0]) // max(1, self.batch_ns)
+        cut = np.flatnonzero(np.diff(group)) + 1
+        bounds = [0] + cut.tolist() + [len(t)]
+        last = len(bounds) - 1 if final else len(bounds) - 2
+        for i in range(last):
+            self._emit(topic, rows[bounds[i]:bounds[i + 1]], int(t[bounds[i]]), int(t[bounds[i + 1] - 1]))
+        rest = rows[bounds[last]:] if last < len(bounds) - 1 else rows[:0]
+        self.rows[topic] = [rest] if len(rest) else []
+
+    def _emit(self, topic: str, rows, t0: int, t1: int) -> None:
+        if topic == TOPIC_FRAMES:
+            t, d, aid, ext, dlc, hx, nm, sig, st = zip(*rows)
+            msg = {"t_ns": list(t), "direction": list(d), "arbitration_id": list(aid), "is_extended": list(ext),
+                   "dlc": list(dlc), "data_hex": list(hx), "name": list(nm), "signals": list(sig), "status": list(st)}
+        elif topic == TOPIC_TICK:
+            msg = {"step": rows[:, 0].tolist(), "planned_ns": rows[:, 1].tolist(), "actual_ns": rows[:, 2].tolist(),
+                   "lateness_ns": rows[:, 3].tolist(), "overrun": (rows[:, 4] != 0).tolist()}
+        else:
+            names = self.truth_names if topic == TOPIC_TRUTH else _STEP_NAMES[topic]
+            msg = {"step": _json_ints(rows[:, 0]), "t_s": _json_floats(rows[:, 1])}
             for i, nm in enumerate(names):
-                if i < len(cols) and len(cols[i]) == len(steps):
-                    msg[nm] = list(cols[i])
-                else:  # ragged values (wrong length from the caller): pad with null
-                    msg[nm] = [v[i] if i < len(v) else None for v in vals]
-        self._add(topic, b.t0_ns, b.t1_ns, _dumps(msg))
+                col = rows[:, 2 + i]
+                msg[nm] = _json_ints(col) if nm == "answered_step" else _json_floats(col)
+        self.add(topic, t0, t1, _dumps(msg))
 
     def _flush(self) -> None:
-        for topic in self._batches:
-            self._emit(topic)
-        self._writer.flush()  # closes the chunk and flushes the Python buffer to the OS
-        self._flushes += 1
+        for topic in self.rows:
+            self._split(topic, final=True)
+        self.w.flush()  # closes the chunk and flushes the Python buffer to the OS
+        self.flushes += 1
+        self.dirty = False
+        self.flush_mark = {}
+        self.last_flush_wall = time.monotonic()
 
-    def _run(self) -> None:  # noqa: C901 - one dispatch loop, kept flat for speed
-        q = self._q
-        batches = self._batches
-        kind_topic = {_K_TRUTH: TOPIC_TRUTH, _K_SENSORS: TOPIC_SENSORS, _K_SETPOINT: TOPIC_SETPOINT,
-                      _K_COMMAND: TOPIC_COMMAND}
-        chunk_ns, batch_ns, chunk_s = self._chunk_ns, self._batch_ns, self.chunk_seconds
-        last_flush_wall = time.monotonic()
-        # Data time at the last flush, per clock (0: step t_s, 1: frame/event t_ns, 2: tick ns):
-        # the clocks may have different epochs, so each is compared only with itself.
-        flush_mark: dict[int, int] = {}
-        dirty = False
-        summary = None
-        processed = 0
-        try:
-            get = q.get_nowait
-            while True:
-                # Poll instead of blocking on the queue: a blocked reader is woken by every
-                # put(), which costs the caller a thread switch per call; polling every
-                # _POLL_S keeps put() a plain append and lets the writer work in bursts.
-                try:
-                    item = get()
-                except queue.Empty:
-                    item = None
-                    time.sleep(min(_POLL_S, max(0.0, chunk_s - (time.monotonic() - last_flush_wall))))
-                if item is not None:
-                    k = item[0]
-                    if k == _K_STOP:
-                        summary = item[1]
-                        break
-                    processed += 1
-                    if processed & 15 == 0:
-                        backlog = q.qsize()
-                        if backlog > self._max_backlog:
-                            self._max_backlog = backlog
-                        time.sleep(0)  # hand the GIL back to the real-time loop often
-                    try:
-                        if k == _K_EVENT:
-                            _, t_ns, kind, detail = item
-                            now_ns, clock = int(t_ns), 1
-                            self._add(TOPIC_EVENTS, now_ns, now_ns,
-                                      _dumps({"t_ns": now_ns, "kind": str(kind), "detail": detail}))
-                        else:
-                            if k == _K_FRAME:
-                                topic, now_ns, clock = TOPIC_FRAMES, int(item[1]), 1
-                            elif k == _K_TICK:
-                                topic, now_ns, clock = TOPIC_TICK, int(item[2]), 2
-                            else:
-                                topic, now_ns, clock = kind_topic[k], int(item[2] * 1e9), 0
-                            b = batches[topic]
-                            if not b.rows:
-                                b.t0_ns = now_ns
-                            elif now_ns - b.t0_ns >= batch_ns:
-                                self._emit(topic)
-                                b.t0_ns = now_ns
-                            b.rows.append(item[1:])
-                            b.t1_ns = now_ns
-                    except (TypeError, ValueError, OverflowError, KeyError):
-                        self.dropped += 1  # malformed call: skip it, keep recording
-                        continue
-                    dirty = True
-                    mark = flush_mark.setdefault(clock, now_ns)
-                    if now_ns - mark >= chunk_ns:
-                        self._flush()
-                        dirty = False
-                        last_flush_wall = time.monotonic()
-                        flush_mark = {clock: now_ns}
-                        continue
-                if time.monotonic() - last_flush_wall >= chunk_s:
-                    if dirty:
-                        self._flush()
-                        dirty = False
-                        flush_mark = {}
-                    last_flush_wall = time.monotonic()
-            # calls racing close() that arrived after the stop marker are not written
-            while True:
-                try:
-                    q.get_nowait()
-                except queue.Empty:
-                    break
-                self.dropped += 1
-            for topic in batches:
-                self._emit(topic)
-            last = self._last_time_ns()
-            self._add(TOPIC_SUMMARY, last, last, _dumps({"summary": summary, "recorder": self.stats}))
-            self._writer.finish()
-        except BaseException as err:  # noqa: BLE001 - reported by close()
-            self._error = err
-            self._closed = True
-            print(f"RunRecorder: writer thread for {self.path} failed: {err!r}", file=sys.stderr)
-        finally:
-            try:
-                self._file.close()
-            except OSError:
-                pass
+    def _maybe_flush(self) -> None:
+        if self.dirty and time.monotonic() - self.last_flush_wall >= self.chunk_s:
+            self._flush()
 
-    def _last_time_ns(self) -> int:
-        return max([b.t1_ns for b in self._batches.values()] + [0])
+    def finish(self, summary, caller: dict | None, note: str | None) -> dict:
+        for topic in self.rows:
+            self._split(topic, final=True)
+        caller = caller or {}
+        stats = {"messages": dict(self.counts), "flushes": self.flushes,
+                 "dropped_calls": int(caller.get("dropped_calls", 0)) + self.dropped,
+                 "max_queue_backlog": int(caller.get("max_queue_backlog", 0)),
+                 "backpressure_waits": int(caller.get("backpressure_waits", 0)),
+                 "blocks_dropped": int(caller.get("blocks_dropped", 0)), "writer": "process"}
+        if note:
+            stats["note"] = note
+        self.add(TOPIC_SUMMARY, self.last_ns, self.last_ns, _dumps({"summary": summary, "recorder": stats}))
+        self.w.finish()
+        self.file.close()
+        return stats
+
+
+def _read_exact(f, n: int) -> bytes | None:
+    buf = f.read(n)
+    return buf if buf is not None and len(buf) == n else None
+
+
+def _writer_main() -> None:
+    """Entry point of the writer process: records from stdin until a stop record or end of file."""
+    try:
+        os.nice(10)  # below the emulator and the DUT: never the one that makes a tick late
+    except OSError:
+        pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the whole group: the parent closes us
+    inp = sys.stdin.buffer
+    w = None
+    while True:
+        head = _read_exact(inp, 4)
+        rec = None
+        if head is not None:
+            payload = _read_exact(inp, int.from_bytes(head, "little"))
+            rec = pickle.loads(payload) if payload is not None else None
+        if rec is None:  # the caller died (or closed without a stop record): keep what we have
+            if w is not None:
+                w.finish(None, None, "caller ended without close(); everything it shipped is here")
+            return
+        kind = rec["kind"]
+        if kind == "init":
+            w = _Writer(rec)
+        elif kind == "block":
+            w.block(rec)
+        elif kind == "stop":
+            stats = w.finish(rec["summary"], rec["caller"], None)
+            sys.stdout.write(json.dumps(stats))
+            sys.stdout.flush()
+            return
 
 
 # ---------------------------------------------------------------------------
