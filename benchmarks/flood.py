@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"missed_commands: {t['missed_commands']}  steps_done: {r['steps']['done']} / {r['steps']['planned']}")
     print(f"emulator_received: {plant.get('received')}  stale_commands: {cmd.get('stale')}  "
           f"corrupt: {plant.get('corrupt')}  unknown_id: {plant.get('unknown_id')}  "
-          f"extended_id: {plant.get('extended_id')}")
+          f"extended_id: {plant.get('extended_id')}  kernel_rx_drops: {plant.get('kernel_rx_drops')}")
     print(f"run_ok: {r['ok']}  reason: {r['reason']}")
     return 0 if r["ok"] else 1
 

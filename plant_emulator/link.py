@@ -16,6 +16,7 @@ answering an older step is counted ``stale`` and ignored.
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Callable
 
@@ -87,6 +88,8 @@ class PlantLink:
         self.bus_faults = None
         #: the last step whose ForceSetpoint a bus fault kept from the DUT (dropped, held back, corrupted)
         self.suppressed_step = -1
+        #: datagrams the kernel dropped on the bus socket (receive buffer full, e.g. under a flood); None: unknown
+        self.kernel_rx_drops: int | None = None
 
         # ids and codec pieces looked up once
         self._id_cmd = protocol.frame_id("DutCommand")
@@ -271,6 +274,10 @@ class PlantLink:
                                             "fault_code": fault, "uptime_ms": self.hb_uptime_ms})
 
     # ----------------------------------------------------------------- stats
+    def capture_kernel_drops(self) -> None:
+        """Read how many datagrams the kernel dropped on the bus socket (call before the bus closes)."""
+        self.kernel_rx_drops = socket_rx_drops(getattr(self.ep, "_fileno", -1))
+
     def frame_stats(self) -> dict:
         """``{sent, received, ... totals, "by_message": {name: FrameStats dict}}``."""
         total = FrameStats()
@@ -287,6 +294,26 @@ class PlantLink:
         out["send_errors"] = self.ep.send_errors
         out["sensor_values_clipped"] = self.sensor_clipped
         out["commands_replaced"] = self.answers_replaced
+        out["kernel_rx_drops"] = self.kernel_rx_drops
         out["by_message"] = by_message
         out["other"] = other
         return out
+
+
+def socket_rx_drops(fileno: int) -> int | None:
+    """Datagrams the kernel dropped on UDP socket ``fileno`` (its ``drops`` column in /proc/self/net/udp6|udp)."""
+    try:
+        inode = str(os.fstat(fileno).st_ino)
+    except (OSError, TypeError, ValueError):
+        return None
+    for table in ("udp6", "udp"):
+        try:
+            with open(f"/proc/self/net/{table}") as fh:
+                lines = fh.read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            cols = line.split()
+            if len(cols) > 12 and cols[9] == inode:
+                return int(cols[12])
+    return None

@@ -491,5 +491,9 @@ def run_loop(plant, link: PlantLink, condition, settings: LoopSettings, log: Ste
             out.wall_end_ns = clock_ns()
         if out.faults is not None:
             out.faults["suppressed_setpoint_steps"] = out.fault_suppressed_steps
+        try:
+            link.capture_kernel_drops()
+        except Exception:  # noqa: BLE001 - a figure, never a reason to fail the run
+            pass
         if settings.progress:
             _progress(log.steps_done, log.n, log.steps_done * settings.period_s)

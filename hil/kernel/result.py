@@ -34,7 +34,7 @@ VERSIONED_DISTRIBUTIONS = (
 #: the frame counters summarised per side
 FRAME_SUMMARY_KEYS = ("sent", "received", "lost", "repeated", "stale", "corrupt", "bad_length",
                       "unknown_id", "extended_id", "remote", "error_frame", "fd_frame", "undecodable",
-                      "send_errors")
+                      "send_errors", "kernel_rx_drops")
 
 
 def versions() -> dict[str, Any]:
