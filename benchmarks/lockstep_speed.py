@@ -15,7 +15,19 @@ Prints (one ``name: value`` per line):
   over the same kind of bus, both sides polling (no ``select`` wake-up): the
   floor one lockstep step cannot go below (one step needs 3 frames out, 1 in).
 
-Usage: ``python benchmarks/lockstep_speed.py [--duration 20] [--repeat 1]``.
+The last line, ``lockstep_realtime_factor: X  bus_roundtrip_us: Y``, puts
+the headline figure (reference DUT, recording on) next to the bus floor
+measured in the same run.
+
+By default (``--pin``, on a machine with 2+ CPUs) the emulator runs on the
+last CPU and the DUT on the others (``taskset``): two busy-polling processes
+that the scheduler puts on one CPU wait for each other's time slices
+(command latency p50 ~200 us instead of ~30 us measured here).  The
+recording writer process moves itself off the emulator's CPU and runs at
+SCHED_IDLE.  ``--no-pin`` leaves placement to the scheduler.
+
+Usage: ``python benchmarks/lockstep_speed.py [--duration 20] [--repeat 1] [--no-pin] [--quick]``
+(``--quick``: reference DUT only, recording on and off).
 """
 
 from __future__ import annotations
@@ -25,6 +37,7 @@ import importlib.util
 import json
 import os
 import statistics
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -40,17 +53,29 @@ def _env(bus) -> dict:
     return env
 
 
-def lockstep_run(dut_cmd: list[str], duration_s: float, record: bool) -> dict:
+def _pins(pin: bool) -> tuple[list[str], list[str]]:
+    """taskset prefixes (emulator, DUT): emulator on the last CPU, DUT on the others."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if not pin or len(cpus) < 2 or shutil.which("taskset") is None:
+        return [], []
+    others = ",".join(str(c) for c in cpus[:-1])
+    return ["taskset", "-c", str(cpus[-1])], ["taskset", "-c", others]
+
+
+def lockstep_run(dut_cmd: list[str], duration_s: float, record: bool, pin: bool = True) -> dict:
     from hil.kernel.bus import BusConfig
 
     bus = BusConfig().resolved()
     env = _env(bus)
     with tempfile.TemporaryDirectory(prefix="lockstep-speed-") as tmp:
         run_dir = Path(tmp) / "run"
+        t_start = time.monotonic()
         emu_cmd = [sys.executable, "-m", "plant_emulator", "--condition", "table1-1", "--duration", str(duration_s),
                    "--run-dir", str(run_dir)] + ([] if record else ["--no-record"])
-        emu = subprocess.Popen(emu_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        dut = subprocess.Popen(dut_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        pin_emu, pin_dut = _pins(pin)
+        emu = subprocess.Popen(pin_emu + emu_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               text=True)
+        dut = subprocess.Popen(pin_dut + dut_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             _, err = emu.communicate(timeout=600)
             dut.wait(timeout=30)
@@ -62,6 +87,7 @@ def lockstep_run(dut_cmd: list[str], duration_s: float, record: bool) -> dict:
         summary = json.loads((run_dir / "emulator.json").read_text())
         if not summary.get("ok"):
             raise RuntimeError(f"lockstep run failed: {summary.get('reason')}\n{err}")
+        summary["_wall_total_s"] = time.monotonic() - t_start
         return summary
 
 
@@ -135,31 +161,49 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run (default 20)")
     ap.add_argument("--repeat", type=int, default=1, help="runs per configuration; the median is printed")
     ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--no-pin", dest="pin", action="store_false", help="leave CPU placement to the scheduler")
+    ap.add_argument("--quick", action="store_true", help="reference DUT only (recording on and off)")
     args = ap.parse_args(argv)
     if args.echo:
         return _echo_main()
 
+    help_text = ""
     if importlib.util.find_spec("dut_adapters.reference.__main__") is not None:
-        dut_name = "reference DUT: python -m dut_adapters.reference --controller pid"
-        dut_cmd = [sys.executable, "-m", "dut_adapters.reference", "--controller", "pid"]
+        help_text = subprocess.run([sys.executable, "-m", "dut_adapters.reference", "--help"], capture_output=True,
+                                   text=True).stdout
+        poll = ["--poll"] if "--poll" in help_text else []
+        dut_name = "reference DUT: python -m dut_adapters.reference --controller pid " + " ".join(poll)
+        dut_cmd = [sys.executable, "-m", "dut_adapters.reference", "--controller", "pid"] + poll
     else:
         dut_name = "benchmarks/bench_dut.py (reference DUT not installed)"
         dut_cmd = [sys.executable, str(HERE / "bench_dut.py")]
     bench_spin = [sys.executable, str(HERE / "bench_dut.py"), "--spin"]
 
-    def median_factor(cmd, record):
-        vals = [lockstep_run(cmd, args.duration, record)["realtime_factor"] for _ in range(args.repeat)]
-        return statistics.median(vals)
+    def median(cmd, record):
+        runs = [lockstep_run(cmd, args.duration, record, args.pin) for _ in range(args.repeat)]
+        factor = statistics.median(r["realtime_factor"] for r in runs)
+        lat = statistics.median(r["timing"]["command_latency_us"]["p50"] for r in runs)
+        wall = statistics.median(r["_wall_total_s"] for r in runs)
+        return factor, lat, wall
+
+    def line(tag, cmd, record):
+        f, lat, wall = median(cmd, record)
+        print(f"lockstep_realtime_factor{tag}: {f:.2f}   (command latency p50 {lat:.0f} us; whole run incl. "
+              f"start-up and writing the recording {wall:.1f} s wall)", flush=True)
+        return f
 
     print(f"condition: table1-1, duration {args.duration:g} s simulated, period 1 ms, lockstep, "
-          f"{os.cpu_count()} CPUs, median of {args.repeat}")
+          f"{os.cpu_count()} CPUs, median of {args.repeat}, pinning {'on' if _pins(args.pin)[0] else 'off'}, "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"dut: {dut_name}")
-    print(f"lockstep_realtime_factor: {median_factor(dut_cmd, True):.2f}")
-    print(f"lockstep_realtime_factor_no_record: {median_factor(dut_cmd, False):.2f}")
-    print("dut: benchmarks/bench_dut.py --spin (answers only, polls busily)")
-    print(f"lockstep_realtime_factor_bench_dut: {median_factor(bench_spin, True):.2f}")
-    print(f"lockstep_realtime_factor_bench_dut_no_record: {median_factor(bench_spin, False):.2f}")
-    print(f"bus_roundtrip_us: {bus_roundtrip_us():.1f}")
+    headline = line("", dut_cmd, True)
+    line("_no_record", dut_cmd, False)
+    if not args.quick:
+        print("dut: benchmarks/bench_dut.py --spin (answers only, polls busily)")
+        line("_bench_dut", bench_spin, True)
+        line("_bench_dut_no_record", bench_spin, False)
+    rtt = bus_roundtrip_us()
+    print(f"lockstep_realtime_factor: {headline:.2f}  bus_roundtrip_us: {rtt:.1f}")
     return 0
 
 

@@ -16,7 +16,11 @@ emulator's lateness is ``actual - planned`` start of every tick on
 ``time.perf_counter_ns``; cyclictest's is its wake-up latency.  If cyclictest
 is not installed the benchmark says so and prints the emulator's figures.
 
-Usage: ``python benchmarks/realtime_jitter.py [--duration 20] [--dut bench|reference]``.
+With ``--repeat N`` the three measurements run N times (interleaved, so
+the machine's load hits all three alike) and the table shows each figure's
+median over the N rounds.
+
+Usage: ``python benchmarks/realtime_jitter.py [--duration 20] [--dut bench|reference] [--repeat 1]``.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import argparse
 import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -99,46 +104,74 @@ def _row(name: str, lat: dict, overruns, missed) -> str:
             f"{overruns!s:>10}{missed!s:>8}")
 
 
+def _figures(run: dict) -> dict:
+    t = run["timing"]
+    lat = t["lateness_us"]
+    return {"p50": lat["p50"], "p99": lat["p99"], "p99_9": lat["p99_9"], "max": lat["max"],
+            "overruns": t["overruns"], "missed": t["missed_commands"],
+            "cmd_p50": t["command_latency_us"]["p50"], "cmd_p99": t["command_latency_us"]["p99"]}
+
+
+def _median(rows: list[dict]) -> dict:
+    return {k: statistics.median(r[k] for r in rows) for k in rows[0]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="seconds per measurement (default 20)")
     ap.add_argument("--dut", choices=("bench", "reference"), default="bench")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds; the table shows medians")
     args = ap.parse_args(argv)
     cpu = sorted(os.sched_getaffinity(0))[-1]
 
-    runs = {}
-    for record in (True, False):
-        runs[record] = realtime_run(args.duration, record, args.dut, str(cpu))
-    ct = cyclictest(args.duration, cpu)
+    rounds: dict[str, list[dict]] = {"record": [], "no_record": [], "cyclictest": []}
+    measures = None
+    loads = []
+    for _ in range(args.repeat):
+        loads.append(os.getloadavg()[0])
+        for record, tag in ((True, "record"), (False, "no_record")):
+            run = realtime_run(args.duration, record, args.dut, str(cpu))
+            measures = measures or run["timing"]["realtime_measures"]
+            rounds[tag].append(_figures(run))
+        ct = cyclictest(args.duration, cpu)
+        if ct is not None:
+            rounds["cyclictest"].append({**{k: ct[k] for k in ("p50", "p99", "p99_9", "max", "overruns")},
+                                         "missed": "-", "cmd_p50": None, "cmd_p99": None})
+            ct_cmd = ct["cmd"]
 
-    rt = runs[True]["timing"]["realtime_measures"]
     print(f"realtime, period 1 ms, {args.duration:g} s each, CPU {cpu}, DUT: "
-          f"{'reference pid' if args.dut == 'reference' else 'benchmarks/bench_dut.py'}")
-    print(f"real-time measures applied: {rt['applied']}; skipped: {rt['skipped']}")
+          f"{'reference pid' if args.dut == 'reference' else 'benchmarks/bench_dut.py'}, median of {args.repeat}, "
+          f"load average (1 min) at each round start: {', '.join(f'{x:.2f}' for x in loads)}")
+    print(f"real-time measures applied: {measures['applied']}; skipped: {measures['skipped']}")
     print(f"{'':<22}{'p50_us':>9}{'p99_us':>9}{'p99.9_us':>9}{'max_us':>9}{'overruns':>10}{'missed':>8}")
-    for record, label in ((True, "emulator record on"), (False, "emulator record off")):
-        t = runs[record]["timing"]
-        print(_row(label, t["lateness_us"], t["overruns"], t["missed_commands"]))
-    if ct is None:
+    med = {}
+    for tag, label in (("record", "emulator record on"), ("no_record", "emulator record off")):
+        med[tag] = m = _median(rounds[tag])
+        print(_row(label, m, int(m["overruns"]), int(m["missed"])))
+    if not rounds["cyclictest"]:
         print("cyclictest: NOT INSTALLED (apt-get install -y rt-tests); no machine baseline measured")
     else:
-        print(_row("cyclictest", ct, ct["overruns"], "-"))
-        print(f"cyclictest command: {ct['cmd']}")
-    for record, tag in ((True, "record"), (False, "no_record")):
-        t = runs[record]["timing"]
-        lat = t["lateness_us"]
-        print(f"lateness_p50_us_{tag}: {lat['p50']:.1f}")
-        print(f"lateness_p99_us_{tag}: {lat['p99']:.1f}")
-        print(f"lateness_p99_9_us_{tag}: {lat['p99_9']:.1f}")
-        print(f"lateness_max_us_{tag}: {lat['max']:.1f}")
-        print(f"overruns_{tag}: {t['overruns']}")
-        cl = t["command_latency_us"]
-        print(f"command_latency_p50_us_{tag}: {cl['p50']:.1f}  p99: {cl['p99']:.1f}  missed: {t['missed_commands']}")
-    if ct is not None:
-        print(f"cyclictest_p50_us: {ct['p50']:.1f}")
-        print(f"cyclictest_p99_us: {ct['p99']:.1f}")
-        print(f"cyclictest_p99_9_us: {ct['p99_9']:.1f}")
-        print(f"cyclictest_max_us: {ct['max']:.1f}")
+        ct_rows = [{k: v for k, v in r.items() if k not in ("missed", "cmd_p50", "cmd_p99")}
+                   for r in rounds["cyclictest"]]
+        med["cyclictest"] = m = _median(ct_rows)
+        print(_row("cyclictest", m, int(m["overruns"]), "-"))
+        print(f"cyclictest command: {ct_cmd}")
+    for tag in ("record", "no_record"):
+        m = med[tag]
+        print(f"lateness_p50_us_{tag}: {m['p50']:.1f}")
+        print(f"lateness_p99_us_{tag}: {m['p99']:.1f}")
+        print(f"lateness_p99_9_us_{tag}: {m['p99_9']:.1f}")
+        print(f"lateness_max_us_{tag}: {m['max']:.1f}")
+        print(f"overruns_{tag}: {int(m['overruns'])}")
+        print(f"command_latency_p50_us_{tag}: {m['cmd_p50']:.1f}  p99: {m['cmd_p99']:.1f}  missed: {int(m['missed'])}")
+        print(f"per round {tag}: " + "; ".join(f"p99 {r['p99']:.0f} us, {r['overruns']} overruns"
+                                               for r in rounds[tag]))
+    if "cyclictest" in med:
+        m = med["cyclictest"]
+        for k in ("p50", "p99", "p99_9", "max"):
+            print(f"cyclictest_{k}_us: {m[k]:.1f}")
+        print("per round cyclictest: " + "; ".join(f"p99 {r['p99']:.0f} us, {r['overruns']} overruns"
+                                                   for r in rounds["cyclictest"]))
     return 0
 
 

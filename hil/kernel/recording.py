@@ -55,6 +55,7 @@ import json
 import math
 import os
 import pickle
+import select
 import signal
 import subprocess
 import sys
@@ -281,9 +282,7 @@ def _dumps(obj: Any) -> bytes:
 _SEND_WALL_NS = 20_000_000  # the caller ships its buffered rows at least this often (wall clock)
 _SEND_CALLS = 1024  # ... and whenever this many calls are buffered
 _SEND_LATE_NS = 80_000_000  # frame()/tick() ship only when this much later (no set-points: start-up, safe stop)
-_PIPE_BYTES_REALTIME = 1 << 20  # pipe capacity asked for in realtime (non-blocking writes)
-_PENDING_LIMIT_BYTES = 64 << 20  # realtime: more than this unsent -> blocks are dropped (counted)
-_F_SETPIPE_SZ = 1031
+_SPOOL_POLL_S = 0.005  # the writer's poll period on the spool file when it has caught up
 
 _STEP_TOPICS = (TOPIC_TRUTH, TOPIC_SENSORS, TOPIC_SETPOINT, TOPIC_COMMAND)
 _STEP_NAMES = {
@@ -366,7 +365,6 @@ class RunRecorder:
         self._max_backlog = 0
         self._blocks_dropped = 0
         self._given = frame_signals == "given"
-        self._blocking = max_backlog is not None
         self._send_calls = _SEND_CALLS if max_backlog is None else max(1, min(_SEND_CALLS, int(max_backlog) // 2))
         self._final_stats: dict | None = None
 
@@ -387,20 +385,18 @@ class RunRecorder:
         except (TypeError, ValueError) as err:
             raise RecordingError(f"RunRecorder: metadata is not JSON-serialisable: {err}") from err
 
+        self.spool_path = self.path.with_name(self.path.name + ".spool")
+        try:
+            self._fd = os.open(self.spool_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        except OSError as err:
+            raise RecordingError(f"RunRecorder: cannot create {str(self.spool_path)!r}: {err}") from err
         self._stderr = tempfile.TemporaryFile()
+        # stdin: only a lifetime signal (end of file = this process is gone); the data goes through the spool
         self._proc = subprocess.Popen(
-            [sys.executable, "-c", "from hil.kernel.recording import _writer_main; _writer_main()"],
+            [sys.executable, "-c", "from hil.kernel.recording import _writer_main; _writer_main()",
+             str(self.spool_path)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, close_fds=True)
         self.writer_pid = self._proc.pid
-        self._fd = self._proc.stdin.fileno()
-        if not self._blocking:
-            try:
-                import fcntl
-                fcntl.fcntl(self._fd, _F_SETPIPE_SZ, _PIPE_BYTES_REALTIME)
-            except OSError:
-                pass
-            os.set_blocking(self._fd, False)
-        self._pending = bytearray()
         self._reset_buffers()
         self._codes: dict = {}
         self._strings: list = []
@@ -441,42 +437,15 @@ class RunRecorder:
         return c
 
     def _write_record(self, obj) -> None:
+        """Append one record (length + pickle) to the spool file: page cache, never waits for the writer."""
         payload = pickle.dumps(obj, protocol=5)
-        head = len(payload).to_bytes(4, "little")
-        if not self._pending:  # the usual case: straight into the pipe, no copy
-            try:
-                n = os.writev(self._fd, (head, payload))
-            except BlockingIOError:
-                n = 0
-            except OSError:
-                self._closed = True  # the writer died; close() reports it
-                return
-            if n == len(head) + len(payload):
-                return
-            self._pending += (head + payload)[n:]
-        else:
-            self._pending += head
-            self._pending += payload
-        self._push()
-
-    def _push(self) -> None:
-        """Write as much of the pending bytes as the pipe takes (all of it when blocking)."""
-        pend = self._pending
-        while pend:
-            try:
-                n = os.write(self._fd, pend)
-            except BlockingIOError:
-                if len(pend) > _PENDING_LIMIT_BYTES:
-                    self._blocks_dropped += 1
-                    self._pending = bytearray()
-                return
-            except (BrokenPipeError, OSError):
-                self._pending = bytearray()
-                self._closed = True  # the writer died; close() reports it
-                return
-            del pend[:n]
-            if pend and self._blocking:
-                self.backpressure_waits += 1
+        data = memoryview(len(payload).to_bytes(4, "little") + payload)
+        try:
+            while data:
+                n = os.write(self._fd, data)
+                data = data[n:]
+        except OSError:
+            self._closed = True  # disk full, ...: close() reports it
 
     def _send(self) -> None:
         """Ship the buffered rows as one block (raw column bytes) to the writer."""
@@ -484,8 +453,6 @@ class RunRecorder:
         if self._calls > self._max_backlog:
             self._max_backlog = self._calls
         if not self._calls:
-            if self._pending:
-                self._push()
             return
         sig = self._frame_sig if self._given else None
         block = {"kind": "block", "strings": self._strings,
@@ -624,21 +591,20 @@ class RunRecorder:
             if self._final_stats is not None or getattr(self, "_close_started", False):
                 return
             self._close_started = True
-        died = self._closed  # the pipe broke earlier: the writer is gone
+        died = self._closed  # the spool could not be written
         self._closed = True
         if not died:
             self._send()
-            self._blocking = True
-            try:
-                os.set_blocking(self._fd, True)
-            except OSError:
-                pass
             caller = {"dropped_calls": self.dropped, "max_queue_backlog": self._max_backlog,
                       "backpressure_waits": self.backpressure_waits, "blocks_dropped": self._blocks_dropped}
             try:
                 self._write_record({"kind": "stop", "summary": summary, "caller": caller})
             except Exception:  # noqa: BLE001 - unpicklable summary
                 self._write_record({"kind": "stop", "summary": {"repr": repr(summary)}, "caller": caller})
+        try:
+            os.close(self._fd)
+        except OSError:
+            pass
         try:
             self._proc.stdin.close()
         except OSError:
@@ -746,6 +712,9 @@ class _Writer:
 
     # -- incoming blocks ------------------------------------------------------
     def block(self, b: dict) -> None:
+        """One shipped block: all its topics are appended first, then the flush rule is checked once,
+        so every chunk covers the same time span on every topic."""
+        self.block_last: dict[int, int] = {}
         strings = b["strings"]
         for topic, raw in b["step"].items():
             a = np.frombuffer(raw, dtype=np.float64)
@@ -758,7 +727,9 @@ class _Writer:
         for ev in b["events"]:
             t_ns, kind, detail = pickle.loads(ev)
             self.add(TOPIC_EVENTS, t_ns, t_ns, _dumps({"t_ns": t_ns, "kind": kind, "detail": detail}))
-            self._mark(1, t_ns)
+            self._last(1, t_ns)
+        for clock, t in self.block_last.items():
+            self._mark(clock, t)
         self._maybe_flush()
 
     def _frames(self, ints: np.ndarray, data: bytes, sigs, strings: list) -> None:
@@ -778,14 +749,18 @@ class _Writer:
         if rows:
             self.rows[TOPIC_FRAMES].append(rows)
             self._split(TOPIC_FRAMES)
-            self._mark(1, rows[-1][0])
+            self._last(1, rows[-1][0])
 
     def _append(self, topic: str, a: np.ndarray, clock: int) -> None:
         if not len(a):
             return
         self.rows[topic].append(a)
         self._split(topic)
-        self._mark(clock, int(self._times(topic, a)[-1]))
+        self._last(clock, int(self._times(topic, a)[-1]))
+
+    def _last(self, clock: int, t_ns: int) -> None:
+        if t_ns > self.block_last.get(clock, -(1 << 62)):
+            self.block_last[clock] = t_ns
 
     def _times(self, topic: str, a) -> np.ndarray:
         if topic == TOPIC_TICK:
@@ -797,6 +772,7 @@ class _Writer:
         self.flush_mark.setdefault(clock, now_ns)
         if now_ns - self.flush_mark[clock] >= self.chunk_ns:
             self._flush()
+            self.flush_mark = {clock: now_ns}
 
     def _split(self, topic: str, final: bool = False) -> None:
         """Emit every complete batch (<= batch_seconds span) of ``topic``; keep the last one unless ``final``."""
@@ -864,40 +840,86 @@ class _Writer:
         return stats
 
 
-def _read_exact(f, n: int) -> bytes | None:
-    buf = f.read(n)
-    return buf if buf is not None and len(buf) == n else None
+def _spool_records(spool, parent_alive):
+    """Records from the spool file as the caller appends them; ends after the caller is gone and all is read."""
+    buf = bytearray()
+    while True:
+        chunk = spool.read(1 << 20)
+        if not chunk and not parent_alive():
+            chunk = spool.read()  # the caller is gone: whatever it wrote last
+            if not chunk:
+                return
+        if chunk:
+            buf += chunk
+            pos = 0
+            while len(buf) - pos >= 4:
+                n = int.from_bytes(buf[pos:pos + 4], "little")
+                if len(buf) - pos - 4 < n:
+                    break
+                yield pickle.loads(buf[pos + 4:pos + 4 + n])
+                pos += 4 + n
+            del buf[:pos]
+            continue
+        yield None  # idle: caught up
+
+
+def _avoid_callers_cpu() -> None:
+    """If the caller is pinned to one CPU and there are others, run on the others (never on the loop's CPU)."""
+    try:
+        mine = os.sched_getaffinity(0)
+        if len(mine) == 1 and (os.cpu_count() or 1) > 1:
+            others = set(range(os.cpu_count())) - mine
+            os.sched_setaffinity(0, others)
+    except (OSError, AttributeError, ValueError):  # cpuset limits, non-Linux: stay where we are
+        pass
 
 
 def _writer_main() -> None:
-    """Entry point of the writer process: records from stdin until a stop record or end of file."""
-    try:
-        os.nice(10)  # below the emulator and the DUT: never the one that makes a tick late
-    except OSError:
-        pass
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the whole group: the parent closes us
-    inp = sys.stdin.buffer
+    """Entry point of the writer process: records from the spool file until a stop record or the caller's end."""
+    try:  # below the emulator and the DUT: it only gets CPU time nobody else wants
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (OSError, AttributeError):
+        try:
+            os.nice(19)
+        except OSError:
+            pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the whole group: the caller closes us
+    _avoid_callers_cpu()
+    spool_path = sys.argv[1]
+    life = sys.stdin.buffer.raw
+    alive = [True]
+
+    def parent_alive() -> bool:
+        if alive[0]:
+            ready, _, _ = select.select([life], [], [], _SPOOL_POLL_S)
+            if ready and not life.read(4096):
+                alive[0] = False
+        return alive[0]
+
     w = None
-    while True:
-        head = _read_exact(inp, 4)
-        rec = None
-        if head is not None:
-            payload = _read_exact(inp, int.from_bytes(head, "little"))
-            rec = pickle.loads(payload) if payload is not None else None
-        if rec is None:  # the caller died (or closed without a stop record): keep what we have
+    with open(spool_path, "rb") as spool:
+        for rec in _spool_records(spool, parent_alive):
+            if rec is None:
+                if w is not None:
+                    w._maybe_flush()
+                continue
+            kind = rec["kind"]
+            if kind == "init":
+                w = _Writer(rec)
+            elif kind == "block":
+                w.block(rec)
+            elif kind == "stop":
+                stats = w.finish(rec["summary"], rec["caller"], None)
+                sys.stdout.write(json.dumps(stats))
+                sys.stdout.flush()
+                break
+        else:  # the caller died (or closed without a stop record): keep everything it shipped
             if w is not None:
                 w.finish(None, None, "caller ended without close(); everything it shipped is here")
-            return
-        kind = rec["kind"]
-        if kind == "init":
-            w = _Writer(rec)
-        elif kind == "block":
-            w.block(rec)
-        elif kind == "stop":
-            stats = w.finish(rec["summary"], rec["caller"], None)
-            sys.stdout.write(json.dumps(stats))
-            sys.stdout.flush()
-            return
+    try:
+        os.unlink(spool_path)
+    except OSError:
+        pass
 
 
 # ---------------------------------------------------------------------------
