@@ -2,9 +2,10 @@
 
 Each run is short (1 s of simulated time, lockstep), the fault starts at
 ``FAULT_AT_S`` (step 400).  The DUT is the reference DUT (PID) unless
-``HIL_FAULT_DUT_CMD`` gives another argv (split like a shell would, but run
+``--hil-dut-cmd`` (or ``HIL_FAULT_DUT_CMD``) gives another argv (split like a shell would, but run
 without one), so a team can run the same campaign against its own firmware::
 
+    pytest test_campaigns/test_fault_campaign.py --hil-dut-cmd "./build/fw_host --x"
     HIL_FAULT_DUT_CMD="./build/fw_host --x" pytest test_campaigns/test_fault_campaign.py
 
 The reaction asserted per fault (see docs/faults.md for the table): a fault the
@@ -30,7 +31,6 @@ FAULT_AT_S = 0.4
 FAULT_STEP = 400
 STEPS = 1000
 COND = get_condition("table1-1").with_overrides(duration_s=STEPS * 1e-3, settle_s=0.2, ramp_s=0.1)
-DUT_CMD = shlex.split(os.environ["HIL_FAULT_DUT_CMD"]) if os.environ.get("HIL_FAULT_DUT_CMD") else None
 #: detection budget, in steps after the fault starts, of a detecting reaction (reference DUT defaults)
 SENSOR_STEPS = 3  # --sensor-fault-samples 3
 MISSING_STEPS = 20  # --max-missing-steps 20
@@ -39,11 +39,15 @@ STALE_STEPS = 50  # --max-stale-steps 50
 
 
 @pytest.fixture(scope="module")
-def run_fault(hil_out):
+def run_fault(hil_out, hil_dut_cmd):
     from hil.orchestration.runner import RunSpec, run
 
+    dut_cmd = hil_dut_cmd
+    if dut_cmd is None and os.environ.get("HIL_FAULT_DUT_CMD"):
+        dut_cmd = shlex.split(os.environ["HIL_FAULT_DUT_CMD"])
+
     def go(*faults: dict, name: str) -> dict:
-        kw = {"controller": None, "dut_cmd": DUT_CMD} if DUT_CMD else {"controller": "pid"}
+        kw = {"controller": None, "dut_cmd": dut_cmd} if dut_cmd else {"controller": "pid"}
         spec = RunSpec(COND, mode="lockstep", faults=tuple(faults), out_dir=hil_out / "fault_campaign" / name,
                        dut_exit_grace_s=1.0, **kw)
         return run(spec).result

@@ -34,7 +34,9 @@ property ``hil_run_dir`` (``--junitxml``), every ``.rrd`` made a property
 
 from __future__ import annotations
 
+import os
 import re
+import shlex
 from pathlib import Path
 from typing import Any, Callable
 
@@ -79,6 +81,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--hil-mode", default="lockstep", type=_choice("--hil-mode", MODE_CHOICES),
                     metavar="{lockstep,realtime}",
                     help="clock mode for runs made by the hil_run fixture (default lockstep)")
+    group.addoption("--hil-dut-cmd", default=None, metavar="CMD",
+                    help="your DUT's command line for campaigns that accept one (split like a shell "
+                         "would, run without a shell); default: the reference controllers")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -96,6 +101,18 @@ def hil_out(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
     out = Path(opt).resolve() if opt else tmp_path_factory.getbasetemp() / "hil-runs"
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+@pytest.fixture(scope="session")
+def hil_dut_cmd(request: pytest.FixtureRequest) -> list[str] | None:
+    """The argv given by ``--hil-dut-cmd`` (or env ``HIL_DUT_CMD``), or None for the reference DUT."""
+    text = request.config.getoption("--hil-dut-cmd") or os.environ.get("HIL_DUT_CMD")
+    if not text:
+        return None
+    argv = shlex.split(text)
+    if not argv:
+        raise pytest.UsageError("--hil-dut-cmd is empty")
+    return argv
 
 
 def _remember(item: pytest.Item, run_dir: Any) -> Path:
