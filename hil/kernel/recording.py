@@ -22,22 +22,22 @@ Layout decisions
 * **Off the caller's interpreter.**  Every recording call only appends the
   raw values to flat column buffers (``array`` objects; frames as raw
   id/dlc/bytes/status codes); about every 20 ms of wall time the caller
-  ships the buffered bytes as one block through a pipe to a child *writer
+  ships the buffered bytes as one block through a spool file to a child *writer
   process*, which re-derives decoded frame signals from the raw bytes with
   the DBC (``frame_signals="dbc"``), builds the column batches, encodes
   JSON and writes through :class:`mcap.writer.Writer`.  The emulator's
-  interpreter does no JSON and no file I/O, and shares no GIL with the
+  interpreter does no JSON and no MCAP work (one spool append per block), and shares no GIL with the
   writer.  Recording calls never raise; a call whose arguments cannot be
   stored is counted in ``dropped`` (see the summary) instead.
 * **Crash safety.**  The writer closes an MCAP chunk and flushes the file to the
   operating system whenever ``chunk_seconds`` (default 0.25 s) of data or
   ``chunk_seconds`` of wall-clock time have passed since the last flush.  If
-  the *caller* is killed (SIGKILL), the writer sees the pipe close, writes
+  the *caller* is killed (SIGKILL), the writer sees its lifetime pipe (stdin) close, writes
   everything it was shipped and closes the file properly (summary ``None``,
   a ``note`` in the recorder stats): the loss is what the caller had not
   shipped yet, at most ~20 ms of wall time.  If both processes are killed,
   :func:`read_recording` reads the file up to the last flushed chunk: at
-  most ``chunk_seconds`` of data plus what was in the pipe.  An
+  most ``chunk_seconds`` of data plus what it had not read from the spool yet.  An
   operating-system crash or power loss can lose more (no ``fsync``).
 
 Times: ``t_ns`` of frames and events, and ``planned_ns`` / ``actual_ns`` of ticks
@@ -275,7 +275,7 @@ def _dumps(obj: Any) -> bytes:
 # ---------------------------------------------------------------------------
 # Writer: the caller's side (RunRecorder) only appends raw rows to flat column
 # buffers and ships them, every <= _SEND_WALL_NS of wall time, as one pickled
-# block of raw bytes through a pipe to a child process (_writer_main), which
+# block of raw bytes through a spool file to a child process (_writer_main), which
 # re-derives decoded frame signals from the raw bytes (DBC), builds the column
 # batches, encodes JSON and writes the MCAP file.
 
@@ -297,6 +297,11 @@ _TICK_INTS = 5  # step, planned_ns, actual_ns, lateness_ns, overrun
 class RunRecorder:
     """Write one run's ``recording.mcap`` through a child writer process.
 
+    The rows go, in pickled blocks of raw column bytes, into the spool file
+    ``<path>.spool``; the writer process (``writer_pid``, SCHED_IDLE) tails it,
+    writes the MCAP and deletes the spool.  If this process dies, the writer
+    still writes everything shipped so far and closes the file properly.
+
     Parameters
     ----------
     path
@@ -311,17 +316,14 @@ class RunRecorder:
         ``/plant/truth``.
     chunk_seconds
         Largest amount of data (and of wall-clock time) between two flushes of
-        the file by the writer: with the caller's shipping period (20 ms wall),
-        the bound on what a killed run loses.  Values above 1 s are rejected.
+        the file by the writer.  Values above 1 s are rejected.
     batch_seconds
         Largest span of samples in one message of a column topic (at most
         ``chunk_seconds``).
     max_backlog
-        Lockstep: if set, the caller ships its rows at least every
-        ``max_backlog // 2`` calls and writes to the pipe *blocking*, so a writer
-        slower than the emulator holds the emulator back (the crash-loss bound
-        holds).  ``None`` (realtime): writes never block; rows the pipe cannot
-        take yet wait in memory.
+        If set, the caller ships its rows at least every ``max_backlog // 2``
+        calls (else every 1024 calls or 20 ms).  Nothing ever waits for the
+        writer: blocks go to a spool file that the writer process tails.
     frame_signals
         ``"given"``: :meth:`frame` records the ``signals`` dict the caller passes
         (shipped by pickle).  ``"dbc"``: the argument is ignored and the writer
@@ -330,8 +332,8 @@ class RunRecorder:
         frames with status ``ok`` are the physical values on the wire (incl.
         CRC and Counter); others get null.  Cheapest for the caller.
 
-    All recording methods only append to preallocated-style flat buffers
-    (``array`` columns): no JSON, no locks, no I/O except one pipe write per
+    All recording methods only append to flat column buffers (``array``
+    columns): no JSON, no locks, no I/O except one spool-file append per
     ~20 ms; they never raise (a call whose arguments cannot be stored is
     counted in ``dropped``).  Arguments are copied at call time.
     """
@@ -866,6 +868,10 @@ def _spool_records(spool, parent_alive):
 def _avoid_callers_cpu() -> None:
     """If the caller is pinned to one CPU and there are others, run on the others (never on the loop's CPU)."""
     try:
+        wanted = os.environ.get("HIL_RECORDING_WRITER_CPUS")
+        if wanted:
+            os.sched_setaffinity(0, {int(c) for c in wanted.split(",")})
+            return
         mine = os.sched_getaffinity(0)
         if len(mine) == 1 and (os.cpu_count() or 1) > 1:
             others = set(range(os.cpu_count())) - mine
