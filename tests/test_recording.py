@@ -259,3 +259,26 @@ def test_lockstep_backpressure_bounds_the_backlog(tmp_path):
     r = read_recording(path)
     assert r.truth.n_rows == n and r.frames.n_rows == 6 * n
     assert r.recorder_stats["max_queue_backlog"] <= limit + 8 + 16
+
+
+def test_frame_signals_from_the_dbc_are_decoded_by_the_writer(tmp_path):
+    """frame_signals='dbc': the caller's signals are ignored; the writer decodes the raw bytes (ok frames only)."""
+    from hil.kernel.protocol.codec import default_protocol
+
+    proto = default_protocol()
+    good = proto.encode("ForceSetpoint", {"ForceRef": 123.45, "Step": 7}, 3)
+    bad = bytes([good[0] ^ 0xFF]) + good[1:]
+    path = tmp_path / "recording.mcap"
+    with RunRecorder(path, {}, ("force_N",), frame_signals="dbc") as rec:
+        rec.frame(10, "tx", 0x112, False, 8, good, "ForceSetpoint", {"ignored": True}, "ok")
+        rec.frame(20, "rx", 0x112, False, 8, bad, "ForceSetpoint", None, "bad_crc")
+        rec.frame(30, "rx", 0x7AB, False, 2, b"\x01\x02", None, None, "unknown_id")
+    fr = read_recording(path).frames
+    assert fr.n_rows == 3
+    sig = fr["signals"][0]
+    assert sig["ForceRef"] == pytest.approx(123.45) and sig["Step"] == 7 and sig["Counter"] == 3
+    assert fr["signals"][1] is None and fr["signals"][2] is None
+    assert list(fr["status"]) == ["ok", "bad_crc", "unknown_id"]
+    assert list(fr["name"]) == ["ForceSetpoint", "ForceSetpoint", None]
+    assert fr["data"][2] == b"\x01\x02" and list(fr["dlc"]) == [8, 8, 2]
+    assert not (tmp_path / "recording.mcap.spool").exists()  # the writer removed its spool
