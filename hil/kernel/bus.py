@@ -13,6 +13,10 @@ A :class:`BusEndpoint` wraps the python-can bus of one node (plant, DUT, test
 host).  It drops the node's own frames that ``udp_multicast`` delivers back,
 never raises out of :meth:`BusEndpoint.poll` for a datagram the backend cannot
 unpack (it counts it), and can be waited on with :meth:`wait_readable`.
+On ``udp_multicast`` it reads and writes python-can's datagrams itself
+(:class:`_MulticastWire`, same wire format): own echoes are recognised by
+their sender tag in the raw bytes and never unpacked, and sends reuse a
+msgpack header cached per frame kind (``docs/timing.md``, "The bus fast path").
 """
 
 from __future__ import annotations
