@@ -24,6 +24,7 @@ whose PID baseline failed, has no reduction; if it carries a threshold it fails.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -508,6 +509,9 @@ def run_cells(cells: Sequence[CellSpec], jobs: int = 1, progress: bool = True,
         return out  # type: ignore[return-value]
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # runs side by side share the cores: the reference DUT waits in select instead of spinning
+    cells = [dataclasses.replace(c, spec_kwargs={"dut_poll": False, **c.spec_kwargs}) for c in cells]
 
     with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(runner, c): i for i, c in enumerate(cells)}

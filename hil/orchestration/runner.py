@@ -92,6 +92,10 @@ class RunSpec:
     wall_timeout_s: float | None = None
     dut_exit_grace_s: float = 3.0
     stop_timeout_s: float = 5.0
+    #: reference DUT busy-polls the bus instead of waiting in select: about twice the lockstep speed
+    #: when the run has a CPU for each process; None = in lockstep only (a campaign running several
+    #: runs at once turns it off, as spinning processes would then share cores)
+    dut_poll: bool | None = None
 
     def dut_label(self) -> str:
         """Short name of the DUT for directory names and tables."""
@@ -259,7 +263,9 @@ def dut_adapter_for(spec: RunSpec):
 
             # realtime: the reference DUT asks for SCHED_FIFO just below the emulator's (10), as
             # firmware would run its control task; it blocks in select between frames
-            extra = ("--rt-priority", str(REFERENCE_DUT_RT_PRIORITY)) if spec.mode == "realtime" else ()
+            extra: tuple[str, ...] = ("--rt-priority", str(REFERENCE_DUT_RT_PRIORITY)) if spec.mode == "realtime" else ()
+            if spec.dut_poll or (spec.dut_poll is None and spec.mode == "lockstep"):
+                extra += ("--poll",)
             argv = reference_argv(spec.controller, spec.nominal_file, spec.nominal_overrides, extra)
         return make_adapter("process", argv, period_s=spec.period_s, dbc_path=DEFAULT_DBC)
     return make_adapter(spec.dut_adapter)
