@@ -2,11 +2,10 @@
 
 Validity range: the servo-valve spool path (eq. 17) is linear for spool amplitudes
 below the stroke limit (``valve.x_max``), at any frequency the 10 kHz integration
-resolves; it is checked here at 5-50 Hz with 5 % of full stroke.  The pressure and
-force paths of the torque-mode pump are *not* checked here yet (see
-docs/calibration.md, "Remaining gaps"): around every reachable rest point a
-chamber sits on its check valve or on an open valve land, which the linear models
-do not contain.
+resolves; it is checked here at 5-50 Hz with 5 % of full stroke.  The chamber-1
+pressure path of the valve loop (eqs. 29-31) is checked at 20-80 Hz around a rest
+point with both check valves shut and the pump held at stall (see that test's
+docstring); the pump-loop force path (eqs. 57-61) is not checked here.
 """
 
 from __future__ import annotations
@@ -55,3 +54,132 @@ def test_valve_spool_follows_eq_17_within_3_dB_and_20_degrees(f_hz):
     assert abs(math.degrees(np.angle(ratio))) < 20.0
     # and much closer than that: the spool model is linear below the stroke limit
     assert abs(ratio) == pytest.approx(1.0, abs=0.01)
+
+
+# ------------------------------------------------------------------ pressure path
+_PT = 1e-3  # control period of the pressure-path runs (10 RK4 sub-steps of 0.1 ms)
+_U1_BIAS_V = 0.3  # valve 1 slightly open towards supply
+_U2_BIAS_V = -0.3  # valve 2 slightly open towards return (drains the leakage into chamber 2)
+_U1_AMP_V = 0.02  # excitation: 0.4 % of full stroke
+
+
+def _pressure_operating_point():
+    """Plant at its rest point with both valves on an open land and the pump held at stall.
+
+    The drive command is iterated until the motor torque balances the pump torque
+    ``D_p (p1 - p2)`` (motor speed ~0, well inside the tanh band ``w_c`` of the
+    Coulomb torque).  Returns the plant, its state and the drive command.
+    """
+    par = load_plant_params()
+    plant = Plant(par, _PT)
+    pv = plant.param_vector
+    pv = pv() if callable(pv) else pv
+    from plant_emulator import model as m
+
+    names = plant.TRUTH_NAMES
+    i_p1, i_p2, i_w = names.index("p1_Pa"), names.index("p2_Pa"), names.index("motor_speed_rad_s")
+    ud = 0.0
+    for _ in range(25):
+        for _ in range(200):
+            plant.step(ud, _U1_BIAS_V, _U2_BIAS_V, 0.0)
+        tv = plant.truth_vector()
+        ud = pv[m.P_DP] * (tv[i_p1] - tv[i_p2]) / (pv[m.P_KT] * par.drive.K_V)
+    for _ in range(300):
+        plant.step(ud, _U1_BIAS_V, _U2_BIAS_V, 0.0)
+    state = plant.state
+    state = (state() if callable(state) else state).copy()
+    return plant, state, ud, pv
+
+
+def _pressure_response(f_hz: float):
+    """Complex gains (p1, p2, x_L) per valve-1 volt at ``f_hz`` around the operating point.
+
+    Sine on valve 1 from the settled rest point; the first 0.3 s (several time
+    constants of the slowest, leakage-set pole) are discarded, then sin/cos/offset
+    are fitted over whole periods.  Returns ``(gains, operating truth dict)``.
+    """
+    plant, _, ud, _ = _pressure_operating_point()
+    op = plant.truth()
+    names = plant.TRUTH_NAMES
+    cols = [names.index(n) for n in ("p1_Pa", "p2_Pa", "load_position_m", "motor_speed_rad_s", "piston_velocity_m_s")]
+    n_skip = int(round(0.3 / _PT))
+    n_fit = int(round(max(2, math.ceil(0.4 * f_hz)) / f_hz / _PT))
+    n = n_skip + n_fit
+    t = np.arange(n) * _PT
+    y = np.empty((n, len(cols)))
+    for k in range(n):
+        plant.step(ud, _U1_BIAS_V + _U1_AMP_V * math.sin(2 * math.pi * f_hz * t[k]), _U2_BIAS_V, 0.0)
+        y[k] = plant.truth_vector()[cols]
+    te = t[n_skip:] + _PT
+    M = np.column_stack([np.sin(2 * math.pi * f_hz * te), np.cos(2 * math.pi * f_hz * te), np.ones(n_fit)])
+    c = np.linalg.lstsq(M, y[n_skip:], rcond=None)[0]
+    gains = (c[0] + 1j * c[1]) / _U1_AMP_V * np.exp(1j * math.pi * f_hz * _PT)
+    peak = np.max(np.abs(y[n_skip:] - c[2]), axis=0)
+    return gains, op, peak
+
+
+def _at(tf, f_hz: float) -> complex:
+    s = 2j * math.pi * f_hz
+    return complex(np.polyval(tf.num, s) / np.polyval(tf.den, s))
+
+
+@pytest.mark.parametrize("f_hz", [20.0, 40.0, 80.0])
+def test_chamber1_pressure_follows_eqs_29_to_31_within_3_dB_and_20_degrees(f_hz):
+    """p1 per valve-1 voltage against the valve-loop model P1 = G1f (G1v U1 + G1p P2 - G1x X_L).
+
+    Operating point (the only kind of rest point at which eqs. 26-35 hold): valve 1
+    biased +0.3 V (supplying chamber 1), valve 2 biased -0.3 V (draining chamber
+    2), the drive command iterated until the motor torque holds the pump torque
+    ``D_p (p1 - p2)`` so the pump stands still (|w| << w_c), the loading rig
+    holding x_L = 0.  The leakages then settle p1 ~ 3.8 MPa and p2 ~ 2.0 MPa,
+    both well above the 0.5 MPa tank pressure, so both check valves are shut and
+    both spools sit on one open land: every element is smooth there.
+
+    Inputs of the valve-loop model: the rig is not rigid (its hydraulic stiffness
+    is of the order of the link's K), so x_L moves ~17 um/V, and p2 moves through
+    the cross-port leakage and the piston; both are measured on the plant and
+    enter eq. 29-31 as the paper's inputs (P1/P2 eq. 30, P1/X_L eq. 29), with
+    P1/U1 = G1v G1f (eq. 31) and K1 = K_d sqrt(p_s - p1) at the measured p1.
+    Linear parameters: the DUT's nominal set (equal to the plant's), with the
+    chamber volumes V1, V2 taken at the actual piston position, and the load
+    damping set to the plant's small-signal damping at rest,
+    ``B_p + B_c + F_f / v_f`` (link damping + seal viscous friction + slope of the
+    tanh-smoothed Coulomb friction at v = 0): eq. 24 drops the Coulomb term, but
+    linearised at rest it is 7.5 times B_p, and with B_p alone the model misses the
+    damping of the 71 Hz piston-on-link resonance (errors > 20 degrees from ~40 Hz).
+
+    Validity range: 20-100 Hz.  The paper's valve loop neglects, and this check
+    therefore does not cover, (a) the pump's leakages K_ip, K_ep (it keeps only
+    C_ce = C_im, under a tenth of the plant's leakage from chamber 1), (b) the
+    valve's pressure-flow coefficient at the open land, (c) the pump flow D_p w of
+    the stalled motor (admittance D_p^2/(J s + T_c/w_c)).  These act as an extra
+    conductance from chamber 1 whose effect falls with frequency against the
+    chamber/piston compliance: measured phase errors are +17.5 deg at 5 Hz and
+    +11 deg at 10 Hz, so frequencies below 20 Hz are not checked.  The 0.02 V
+    amplitude keeps the piston speed well below v_f and the motor speed well
+    below w_c (asserted), so the tanh slopes are the small-signal values.
+    Measured errors (p1 measured / model): 20 Hz ~ -0.8 dB, +7 deg; 40 Hz ~ -0.5 dB,
+    +7.5 deg; 80 Hz ~ +0.4 dB, -2 deg.
+    """
+    from plant_emulator import model as m
+
+    h, op, peak = _pressure_response(f_hz)
+    pv = m.pack_params(load_plant_params())
+    # the operating point is the one described above
+    assert 3.0e6 < op["p1_Pa"] < 5.0e6
+    assert op["ptank_Pa"] + 1.0e6 < op["p2_Pa"] < op["p1_Pa"]
+    assert op["q_check_valve1_m3_s"] == 0.0 and op["q_check_valve2_m3_s"] == 0.0
+    assert abs(op["motor_speed_rad_s"]) < 0.01 * pv[m.P_WC]
+    # small signal: within the linear band of both tanh frictions
+    assert peak[3] < 0.25 * pv[m.P_WC]
+    assert peak[4] < 0.25 * pv[m.P_VF]
+
+    lp = load_nominal_params().linear(op["p1_Pa"], op["p2_Pa"], valve1_supplying=True, valve2_supplying=False)
+    lp = lp.with_(V1=op["V1_m3"], V2=op["V2_m3"], B_p=pv[m.P_BP] + pv[m.P_BC] + pv[m.P_FF] / pv[m.P_VF])
+    pred = _at(lm.P1_over_Ug(lp), f_hz) + _at(lm.P1_over_P2(lp), f_hz) * h[1] + _at(lm.P1_over_XL(lp), f_hz) * h[2]
+    ratio = h[0] / pred
+    err_dB = 20 * math.log10(abs(ratio))
+    err_deg = math.degrees(np.angle(ratio))
+    print(f"{f_hz:g} Hz: {err_dB:+.2f} dB, {err_deg:+.1f} deg")
+    assert abs(err_dB) < 3.0
+    assert abs(err_deg) < 20.0
