@@ -136,3 +136,58 @@ def test_bus_load_at_1kHz_fits_a_1Mbit_bus():
     load = PROTO.bus_load(1_000_000)
     # four 8-byte frames per millisecond plus two 50 Hz status frames, worst-case stuffing
     assert 0.40 < load["load_fraction"] < 0.60
+
+
+def _cantools_encode(proto: Protocol, name: str, signals: dict, counter: int) -> bytes:
+    """The general path: cantools' own encode, then the E2E CRC."""
+    msg = proto.message(name)
+    values = dict(signals)
+    values["Counter"] = counter % COUNTER_MODULO
+    values["CRC"] = 0
+    data = bytearray(msg.encode(values, strict=True, padding=False))
+    data[0] = frame_crc(proto._data_id[name], data)
+    return bytes(data)
+
+
+@pytest.mark.parametrize("name", Protocol().names)
+def test_fast_path_matches_cantools_for_random_valid_inputs(name):
+    import random
+
+    proto = Protocol()
+    assert name in proto._fast  # every message of the DBC takes the fast path
+    msg = proto.message(name)
+    rng = random.Random(name)
+    for i in range(2000):
+        signals = {}
+        for sig in msg.signals:
+            if sig.name in ("CRC", "Counter"):
+                continue
+            lo, hi = sig.minimum, sig.maximum
+            pick = rng.random()
+            if pick < 0.1:
+                value = lo
+            elif pick < 0.2:
+                value = hi
+            elif pick < 0.5:  # an exact raw step
+                value = sig.conversion.raw_to_scaled(
+                    rng.randint(round((lo - sig.offset) / sig.scale), round((hi - sig.offset) / sig.scale)), False)
+                value = min(max(value, lo), hi)
+            elif pick < 0.6 and isinstance(lo, int):
+                value = rng.randint(int(lo), int(hi))
+            else:
+                value = rng.uniform(lo, hi)
+            signals[sig.name] = value
+        counter = rng.randint(0, 1000)
+        data = proto.encode(name, signals, counter)
+        assert data == _cantools_encode(proto, name, signals, counter), (signals, counter)
+        fast = proto.decode_raw(msg.frame_id, data)
+        ref = msg.decode(data, decode_choices=False, scaling=True)
+        assert fast.status == "ok"
+        assert fast.signals == ref and list(fast.signals) == list(ref)
+        assert [type(v) for v in fast.signals.values()] == [type(v) for v in ref.values()]
+        assert fast.counter == int(ref["Counter"]) == counter % COUNTER_MODULO
+        # random payloads with a valid CRC decode to cantools' values too
+        raw = bytearray(rng.randbytes(msg.length))
+        raw[0] = frame_crc(proto._data_id[name], raw)
+        got = proto.decode_raw(msg.frame_id, bytes(raw))
+        assert got.signals == msg.decode(bytes(raw), decode_choices=False, scaling=True)

@@ -68,6 +68,16 @@ class Protocol:
         for m in self.db.messages:
             attr = m.dbc.attributes.get("E2EDataId") if m.dbc else None
             self._data_id[m.name] = int(attr.value) if attr is not None else m.frame_id
+        # Fast path: per message, cantools' own compiled bitstruct codecs and each
+        # signal's scale/offset, taken from the DBC once here and called directly
+        # (cantools' encode/decode redo type checks and dict copies on every frame).
+        # Messages the fast path does not cover (multiplexed, containers) use cantools.
+        self._fast = {}
+        for m in self.db.messages:
+            fast = _fast_codec(m, self._data_id[m.name])
+            if fast is not None:
+                self._fast[m.name] = fast
+                self._fast[m.frame_id] = fast
 
     # -- lookup ---------------------------------------------------------
     def message(self, name: str) -> cantools.database.can.Message:
@@ -86,6 +96,9 @@ class Protocol:
     # -- encode ---------------------------------------------------------
     def encode(self, name: str, signals: Mapping[str, float], counter: int) -> bytes:
         """Payload of message ``name`` with ``signals``, rolling ``counter`` and CRC filled in."""
+        fast = self._fast.get(name)
+        if fast is not None:
+            return self._encode_fast(fast, name, signals, counter)
         msg = self.message(name)
         values = dict(signals)
         values["Counter"] = counter % COUNTER_MODULO
@@ -101,6 +114,47 @@ class Protocol:
         except Exception as err:  # cantools: EncodeError, KeyError for missing signals
             raise ProtocolError(f"cannot encode {name} with {values}: {err}") from err
         data[0] = frame_crc(self._data_id[name], data)
+        return bytes(data)
+
+    @staticmethod
+    def _encode_fast(fast: "_FastCodec", name: str, signals: Mapping[str, float], counter: int) -> bytes:
+        """:meth:`encode` through the precomputed codec: same range check, same bytes as cantools."""
+        raw = {}
+        get = signals.get
+        for key, low, high, kind, scale, offset, is_float in fast.enc:
+            if kind == _K_COUNTER:
+                value = counter % COUNTER_MODULO
+            elif kind == _K_CRC:
+                value = 0
+            else:
+                value = get(key)
+            if value is None:
+                raise ProtocolError(f"cannot encode {name}: signal {key!r} missing")
+            if not (low <= value <= high):  # also false for NaN
+                raise ProtocolError(f"cannot encode {name}: {key} = {value!r} outside [{low}, {high}]")
+            # the conversions of cantools.database.conversion, numeric_scaled_to_raw
+            if kind == _K_LINEAR_INT:
+                r = value - offset
+                quotient, remainder = divmod(r, scale)
+                if remainder == 0:
+                    r = quotient
+                else:
+                    r /= scale
+                raw[key] = round(r)
+            elif kind == _K_LINEAR:
+                r = (value - offset) / scale
+                raw[key] = r if is_float else round(r)
+            else:  # identity (also counter, CRC)
+                raw[key] = value if is_float else round(value)
+        try:
+            if fast.big is None:
+                data = bytearray(fast.little.pack(raw)[::-1])
+            else:
+                packed = int.from_bytes(fast.big.pack(raw), "big") | int.from_bytes(fast.little.pack(raw), "little")
+                data = bytearray(packed.to_bytes(fast.length, "big"))
+        except Exception as err:
+            raise ProtocolError(f"cannot encode {name} with {dict(signals)}: {err}") from err
+        data[0] = frame_crc(fast.data_id, data)
         return bytes(data)
 
     def can_message(self, name: str, signals: Mapping[str, float], counter: int, **kwargs) -> can.Message:
@@ -130,6 +184,25 @@ class Protocol:
             return Decoded(self._name_of(arbitration_id, is_extended_id), None, "fd_frame")
         if is_extended_id:
             return Decoded(None, None, "extended_id")
+        fast = self._fast.get(arbitration_id)
+        if fast is not None:
+            name = fast.name
+            if len(data) != fast.length:
+                return Decoded(name, None, "bad_length")
+            if data[0] != frame_crc(fast.data_id, data):
+                return Decoded(name, None, "bad_crc")
+            data = bytes(data)
+            try:
+                unpacked = fast.little.unpack(data[::-1])
+                if fast.big is not None:
+                    unpacked.update(fast.big.unpack(data))
+            except Exception:  # pragma: no cover - length and CRC already checked
+                return Decoded(name, None, "bad_length")
+            signals = {}
+            for key, scaled, scale, offset in fast.dec:
+                value = unpacked[key]
+                signals[key] = value * scale + offset if scaled else value
+            return Decoded(name, signals, "ok", int(signals["Counter"]))
         msg = self._by_id.get(arbitration_id)
         if msg is None:
             return Decoded(None, None, "unknown_id")
@@ -175,6 +248,65 @@ class Protocol:
                 frame_bits = 47 + 8 * m.length + (34 + 8 * m.length - 1) // 4
                 bits_per_s += frame_bits * 1000.0 / cycle_ms
         return {"bits_per_s": bits_per_s, "load_fraction": bits_per_s / bitrate}
+
+
+_K_IDENTITY, _K_LINEAR_INT, _K_LINEAR, _K_COUNTER, _K_CRC = range(5)
+
+
+@dataclass(frozen=True, slots=True)
+class _FastCodec:
+    """One message's codec pieces, all taken from the DBC through cantools at load."""
+
+    name: str
+    length: int
+    data_id: int
+    little: object  # cantools' compiled bitstruct format of the little-endian signals
+    big: object | None  # the same for big-endian signals; None when there are none
+    enc: tuple  # (signal, minimum, maximum, kind, scale, offset, is_float) in DBC order
+    dec: tuple  # (signal, scaled, scale, offset) in DBC order
+
+
+def _fast_codec(msg, data_id: int) -> _FastCodec | None:
+    """The fast codec of ``msg``, or None when it needs cantools' general path."""
+    from cantools.database.conversion import (
+        IdentityConversion,
+        LinearConversion,
+        LinearIntegerConversion,
+        NamedSignalConversion,
+    )
+
+    codecs = getattr(msg, "_codecs", None)
+    if msg.is_container or not codecs or codecs.get("multiplexers") or msg.is_multiplexed():
+        return None
+    formats = codecs["formats"]
+    if list(codecs["signals"]) != list(msg.signals):
+        return None
+    enc, dec = [], []
+    for sig in msg.signals:
+        conv = sig.conversion
+        if isinstance(conv, NamedSignalConversion):
+            conv = conv._conversion
+        if type(conv) is IdentityConversion:
+            kind = _K_IDENTITY
+        elif type(conv) is LinearIntegerConversion:
+            kind = _K_LINEAR_INT
+        elif type(conv) is LinearConversion:
+            kind = _K_LINEAR
+        else:
+            return None
+        if sig.name == "Counter":
+            if kind != _K_IDENTITY:
+                return None
+            kind = _K_COUNTER
+        elif sig.name == "CRC":
+            if kind != _K_IDENTITY:
+                return None
+            kind = _K_CRC
+        enc.append((sig.name, sig.minimum, sig.maximum, kind, conv.scale, conv.offset, conv.is_float))
+        dec.append((sig.name, type(conv) is not IdentityConversion, conv.scale, conv.offset))
+    has_big = any(s.byte_order == "big_endian" for s in msg.signals)
+    return _FastCodec(msg.name, msg.length, data_id, formats.little_endian,
+                      formats.big_endian if has_big else None, tuple(enc), tuple(dec))
 
 
 @lru_cache(maxsize=4)
