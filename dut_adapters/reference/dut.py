@@ -149,6 +149,7 @@ class ReferenceDut:
         self._range_violations = 0
         self._cmd_counter = 0
         self._hb_counter = 0
+        self._tx_msgs: dict = {}  # one reused python-can Message per frame kind sent
         self._step_cost_ns: list[int] = []
         self._stop = False
         self._t0 = time.monotonic()
@@ -393,16 +394,26 @@ class ReferenceDut:
             "Valve1Cmd": _to_mV(valve1_V),
             "Valve2Cmd": _to_mV(valve2_V),
         }
-        msg = self.protocol.can_message("DutCommand", signals, self._cmd_counter)
+        msg = self._tx_message("DutCommand", signals, self._cmd_counter)
         self._cmd_counter += 1
         if self.endpoint.send(msg):
             self.stats["DutCommand"].sent += 1
             self.answered += 1
 
+    def _tx_message(self, name: str, signals: dict, counter: int):
+        """The python-can message of ``name`` with this payload: one reused message per frame kind
+        (built by :meth:`Protocol.can_message` the first time; afterwards only its payload changes)."""
+        msg = self._tx_msgs.get(name)
+        if msg is None:
+            msg = self._tx_msgs[name] = self.protocol.can_message(name, signals, counter)
+        else:
+            msg.data = bytearray(self.protocol.encode(name, signals, counter))
+        return msg
+
     def _send_heartbeat(self) -> None:
         uptime_ms = int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
         code = self.fault["code"] if self.fault else 0
-        msg = self.protocol.can_message(
+        msg = self._tx_message(
             "DutHeartbeat", {"State": self.state, "FaultCode": code, "Uptime": uptime_ms}, self._hb_counter
         )
         self._hb_counter += 1
