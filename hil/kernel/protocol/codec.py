@@ -21,6 +21,7 @@ import can
 import cantools
 
 from hil.kernel.errors import ProtocolError
+from hil.kernel.protocol.e2e import _TABLE as _CRC_TABLE
 from hil.kernel.protocol.e2e import COUNTER_MODULO, frame_crc
 
 DEFAULT_DBC = Path(str(resources.files("hil.kernel.protocol") / "pcds.dbc"))
@@ -119,21 +120,22 @@ class Protocol:
     @staticmethod
     def _encode_fast(fast: "_FastCodec", name: str, signals: Mapping[str, float], counter: int) -> bytes:
         """:meth:`encode` through the precomputed codec: same range check, same bytes as cantools."""
-        raw = {}
+        # Counter and CRC: their range check was done once at load (_fast_codec)
+        raw = {"Counter": counter % COUNTER_MODULO, "CRC": 0}
         get = signals.get
         for key, low, high, kind, scale, offset, is_float in fast.enc:
-            if kind == _K_COUNTER:
-                value = counter % COUNTER_MODULO
-            elif kind == _K_CRC:
-                value = 0
-            else:
-                value = get(key)
+            value = get(key)
             if value is None:
                 raise ProtocolError(f"cannot encode {name}: signal {key!r} missing")
             if not (low <= value <= high):  # also false for NaN
                 raise ProtocolError(f"cannot encode {name}: {key} = {value!r} outside [{low}, {high}]")
             # the conversions of cantools.database.conversion, numeric_scaled_to_raw
-            if kind == _K_LINEAR_INT:
+            if kind == _K_IDENTITY:
+                raw[key] = value if is_float else round(value)
+            elif kind == _K_LINEAR:
+                r = (value - offset) / scale
+                raw[key] = r if is_float else round(r)
+            else:  # _K_LINEAR_INT
                 r = value - offset
                 quotient, remainder = divmod(r, scale)
                 if remainder == 0:
@@ -141,11 +143,6 @@ class Protocol:
                 else:
                     r /= scale
                 raw[key] = round(r)
-            elif kind == _K_LINEAR:
-                r = (value - offset) / scale
-                raw[key] = r if is_float else round(r)
-            else:  # identity (also counter, CRC)
-                raw[key] = value if is_float else round(value)
         try:
             if fast.big is None:
                 data = bytearray(fast.little.pack(raw)[::-1])
@@ -154,7 +151,10 @@ class Protocol:
                 data = bytearray(packed.to_bytes(fast.length, "big"))
         except Exception as err:
             raise ProtocolError(f"cannot encode {name} with {dict(signals)}: {err}") from err
-        data[0] = frame_crc(fast.data_id, data)
+        crc = fast.crc_init  # frame_crc with the data id's two bytes folded in at load
+        for byte in data[1:]:
+            crc = _CRC_TABLE[crc ^ byte]
+        data[0] = crc ^ 0xFF
         return bytes(data)
 
     def can_message(self, name: str, signals: Mapping[str, float], counter: int, **kwargs) -> can.Message:
@@ -250,7 +250,7 @@ class Protocol:
         return {"bits_per_s": bits_per_s, "load_fraction": bits_per_s / bitrate}
 
 
-_K_IDENTITY, _K_LINEAR_INT, _K_LINEAR, _K_COUNTER, _K_CRC = range(5)
+_K_IDENTITY, _K_LINEAR_INT, _K_LINEAR = range(3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -262,8 +262,9 @@ class _FastCodec:
     data_id: int
     little: object  # cantools' compiled bitstruct format of the little-endian signals
     big: object | None  # the same for big-endian signals; None when there are none
-    enc: tuple  # (signal, minimum, maximum, kind, scale, offset, is_float) in DBC order
+    enc: tuple  # (signal, minimum, maximum, kind, scale, offset, is_float) in DBC order, without Counter and CRC
     dec: tuple  # (signal, scaled, scale, offset) in DBC order
+    crc_init: int  # the E2E CRC register after the data id's two bytes
 
 
 def _fast_codec(msg, data_id: int) -> _FastCodec | None:
@@ -294,19 +295,22 @@ def _fast_codec(msg, data_id: int) -> _FastCodec | None:
             kind = _K_LINEAR
         else:
             return None
-        if sig.name == "Counter":
-            if kind != _K_IDENTITY:
-                return None
-            kind = _K_COUNTER
-        elif sig.name == "CRC":
-            if kind != _K_IDENTITY:
-                return None
-            kind = _K_CRC
-        enc.append((sig.name, sig.minimum, sig.maximum, kind, conv.scale, conv.offset, conv.is_float))
         dec.append((sig.name, type(conv) is not IdentityConversion, conv.scale, conv.offset))
+        if sig.name in ("Counter", "CRC"):
+            # always encoded as counter % COUNTER_MODULO and 0 (raw, unscaled): the strict range
+            # check of those values holds for every frame when it holds for all of them here
+            lows = (0, COUNTER_MODULO - 1) if sig.name == "Counter" else (0, 0)
+            if kind != _K_IDENTITY or conv.is_float or not all(sig.minimum <= v <= sig.maximum for v in lows):
+                return None
+            continue
+        enc.append((sig.name, sig.minimum, sig.maximum, kind, conv.scale, conv.offset, conv.is_float))
+    names = [s.name for s in msg.signals]
+    if "Counter" not in names or "CRC" not in names:
+        return None
+    crc_init = _CRC_TABLE[_CRC_TABLE[0xFF ^ (data_id & 0xFF)] ^ ((data_id >> 8) & 0xFF)]
     has_big = any(s.byte_order == "big_endian" for s in msg.signals)
     return _FastCodec(msg.name, msg.length, data_id, formats.little_endian,
-                      formats.big_endian if has_big else None, tuple(enc), tuple(dec))
+                      formats.big_endian if has_big else None, tuple(enc), tuple(dec), crc_init)
 
 
 @lru_cache(maxsize=4)
