@@ -189,7 +189,10 @@ class Protocol:
             name = fast.name
             if len(data) != fast.length:
                 return Decoded(name, None, "bad_length")
-            if data[0] != frame_crc(fast.data_id, data):
+            crc = fast.crc_init  # frame_crc with the data id's two bytes folded in at load
+            for byte in data[1:]:
+                crc = _CRC_TABLE[crc ^ byte]
+            if data[0] != crc ^ 0xFF:
                 return Decoded(name, None, "bad_crc")
             data = bytes(data)
             try:
