@@ -94,7 +94,9 @@ def test_a_small_real_campaign_writes_the_table_and_the_report(tmp_path, capsys)
     res = run_paper_campaign(tmp_path, conditions=["table2-1"], controllers=["pl"], duration_s=2.0,
                              progress=True, make_rrds=False)
     out = capsys.readouterr()
-    assert "[2/2] table2-1 pl: ok" in out.err and "ETA" in out.err
+    # two runs at a time: either may finish first, so the progress lines come in either order
+    assert "[1/2] table2-1 " in out.err and "[2/2] table2-1 " in out.err and "ETA" in out.err
+    assert "table2-1 pid: ok" in out.err and "table2-1 pl: ok" in out.err
     assert all(c.ok for c in res.cells), [c.reason for c in res.cells]
     doc = json.loads((tmp_path / "paper_table.json").read_text())
     assert [(r["condition"], r["controller"]) for r in doc["rows"]] == [("table2-1", "pid"), ("table2-1", "pl")]
