@@ -37,6 +37,7 @@ import numpy as np
 from hil.kernel import metrics
 from hil.kernel.bus import BusConfig
 from hil.kernel.errors import ConfigError, HilError
+from plant_emulator.loop import LoopSettings
 
 __all__ = ["EmulatorConfig", "main", "parse_args", "run", "EXIT_OK", "EXIT_CONFIG", "EXIT_FAILED", "EXIT_INTERNAL"]
 
@@ -62,14 +63,15 @@ class EmulatorConfig:
     plant_params: str | None = None  # TOML file
     plant_set: Mapping[str, float] = field(default_factory=dict)
     seed: int | None = None  # None: the condition's
-    actuation_delay_steps: int = 0
-    lockstep_timeout_s: float = 1.0
-    command_timeout_periods: int = 5
-    heartbeat_timeout_s: float = 0.5
-    startup_timeout_s: float = 15.0
-    lockstep_spin_us: float = 100.0
+    # the loop's settings: defaults declared once, in LoopSettings
+    actuation_delay_steps: int = LoopSettings.actuation_delay_steps
+    lockstep_timeout_s: float = LoopSettings.lockstep_timeout_s
+    command_timeout_periods: int = LoopSettings.command_timeout_periods
+    heartbeat_timeout_s: float = LoopSettings.heartbeat_timeout_s
+    startup_timeout_s: float = LoopSettings.startup_timeout_s
+    lockstep_spin_us: float = LoopSettings.lockstep_spin_us
     record: bool = True
-    progress: bool = False
+    progress: bool = LoopSettings.progress
     realtime_measures: bool = True  # SCHED_FIFO, mlockall, affinity, gc (realtime mode only)
     cpu: str = "auto"  # CPU to pin the loop to in realtime mode: "auto", "none" or an index
     bus_interface: str | None = None
@@ -461,7 +463,7 @@ def run(prep: _Prepared, stop_request=None) -> tuple[int, dict]:
     from hil.kernel.clock import apply_realtime
     from hil.kernel.protocol.codec import default_protocol
     from plant_emulator.link import PlantLink
-    from plant_emulator.loop import LoopSettings, StepLog, run_loop
+    from plant_emulator.loop import StepLog, run_loop
     from plant_emulator.plant import Plant
 
     cfg = prep.cfg
@@ -480,12 +482,7 @@ def run(prep: _Prepared, stop_request=None) -> tuple[int, dict]:
     log = StepLog(prep.n_steps, cfg.period_s)
     log.force_ref_N[:] = cond.force_ref_N(log.t_s)
     log.x_L_ref_m[:] = cond.x_L_ref_m(log.t_s)
-    settings = LoopSettings(
-        mode=cfg.mode, period_s=cfg.period_s, actuation_delay_steps=cfg.actuation_delay_steps,
-        lockstep_timeout_s=cfg.lockstep_timeout_s, command_timeout_periods=cfg.command_timeout_periods,
-        heartbeat_timeout_s=cfg.heartbeat_timeout_s, startup_timeout_s=cfg.startup_timeout_s,
-        lockstep_spin_us=cfg.lockstep_spin_us, progress=cfg.progress,
-    )
+    settings = LoopSettings(**{f.name: getattr(cfg, f.name) for f in fields(LoopSettings)})
     recorder = None
     rec_info = None
     endpoint = None
