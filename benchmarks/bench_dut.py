@@ -17,8 +17,8 @@ import signal
 import sys
 import time
 
-from hil.bus import BusConfig, BusEndpoint
-from hil.protocol.codec import default_protocol
+from hil_shared.bus import BusConfig, BusEndpoint
+from hil_shared.protocol.codec import default_protocol
 
 
 def main() -> int:

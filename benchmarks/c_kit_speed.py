@@ -21,7 +21,7 @@ from pathlib import Path
 from dut_adapters.c import build
 from dut_adapters.runtime.options import RuntimeOptions
 from dut_adapters.sharedlib import sharedlib_argv
-from hil.harness.cli import main as hil_main
+from hil.cli import main as hil_main
 
 
 def _run(out: Path, dut_args: list[str]) -> dict:

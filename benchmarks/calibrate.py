@@ -18,7 +18,7 @@ It reproduces one lockstep run (actuation delay 0) without the bus:
   (:func:`dut_adapters.runtime.node.command_mV`, 2 mV); the plant integrates
   ``[t_n, t_n + T]`` with them and the rig reference ``x_L_ref(t_n)``;
 * force error ``|F_ref(t_n) - F(t_n)|`` on the plant's true force over
-  ``t_n >= settle_s`` (:func:`hil.metrics.force_error_stats`); with ``trace`` the
+  ``t_n >= settle_s`` (:func:`hil_shared.metrics.force_error_stats`); with ``trace`` the
   arrays come back too, including the force the DUT computes from the raw
   sensor voltages through its calibration (``force_sensed_N``, F = A1 p1 - A2 p2);
 * the plant starts with ``reset(x_L0_m = x_L_ref(0))``, the references fade in over
@@ -39,8 +39,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from hil.conditions import PAPER_CONDITION_IDS, Condition, get_condition
-from hil.metrics import force_error_stats, reduction_rate_pct
+from hil_shared.conditions import PAPER_CONDITION_IDS, Condition, get_condition
+from hil_shared.metrics import force_error_stats, reduction_rate_pct
 
 PAPER = {  # condition -> controller -> (max N, mean N) from paper/experiments.md (None: not reported)
     "table1-1": {"pid": (412.28, 216.63), "pt": (170.19, None)},

@@ -41,9 +41,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import load_nominal, run_cells  # noqa: E402
 
-from hil.config import read_toml  # noqa: E402
-from hil.errors import ConfigError  # noqa: E402
-from hil.metrics import reduction_rate_pct  # noqa: E402
+from hil_shared.config import read_toml  # noqa: E402
+from hil_shared.errors import ConfigError  # noqa: E402
+from hil_shared.metrics import reduction_rate_pct  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_CONFIG = HERE / "calibration_fit.toml"

@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from calibrate import PAPER_REDUCTIONS, load_nominal, run_cell, run_cells  # noqa: E402
 
-from hil.metrics import force_error_stats, reduction_rate_pct  # noqa: E402
+from hil_shared.metrics import force_error_stats, reduction_rate_pct  # noqa: E402
 
 #: the asserted cells of the paper campaign (the paper reports a reduction for each)
 PAPER_CELLS = tuple(PAPER_REDUCTIONS)

@@ -3,7 +3,7 @@
     python benchmarks/campaign_executors.py [--duration S] [--conditions ID,...] [--controllers NAME,...]
                                             [--jobs N] [--workers N] [--out DIR] [--scheduler tcp://...]
 
-Runs the same campaign twice through :func:`hil.harness.campaign.run_paper_campaign`
+Runs the same campaign twice through :func:`hil.campaign.run_paper_campaign`
 (no HTML report, no history: neither is what is timed): once on the local process
 pool (``--jobs``, default the campaign's own), once on Dask (a LocalCluster of
 ``--workers`` worker processes on this machine, or ``--scheduler``).  Prints each
@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from hil.harness.campaign import CampaignSettings, run_paper_campaign
+from hil.campaign import CampaignSettings, run_paper_campaign
 
 FIGURES = ("condition", "controller", "outcome", "max_force_error_N", "mean_force_error_N", "rms_force_error_N",
            "max_reduction_pct", "mean_reduction_pct", "passed")

@@ -4,7 +4,7 @@
                                         [--conditions ID,...] [--controllers NAME,...] [--no-report]
                                         [--scaling] [--quick] [--out DIR]
 
-Runs the campaign through :func:`hil.harness.campaign.run_paper_campaign`
+Runs the campaign through :func:`hil.campaign.run_paper_campaign`
 (every run a real emulator + reference DUT pair on udp_multicast), by default
 with its HTML report (``.rrd`` files for failed runs only, the campaign's
 default), and prints, last::
@@ -41,7 +41,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from hil.harness.campaign import CampaignSettings, default_jobs, load_campaign_data, run_paper_campaign
+from hil.campaign import CampaignSettings, default_jobs, load_campaign_data, run_paper_campaign
 
 DATA = load_campaign_data()
 

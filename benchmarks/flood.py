@@ -30,8 +30,8 @@ import time
 def flooder(duration_s: float, rate_per_s: float) -> int:
     import can
 
-    from hil.bus import BusConfig, BusEndpoint
-    from hil.protocol.codec import default_protocol
+    from hil_shared.bus import BusConfig, BusEndpoint
+    from hil_shared.protocol.codec import default_protocol
 
     proto = default_protocol()
     ep = BusEndpoint(BusConfig.from_env(), "flooder")
@@ -73,8 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         return flooder(args.duration, args.rate)
 
     import hil
-    from hil.bus import BusConfig
-    from hil.conditions import get_condition
+    from hil_shared.bus import BusConfig
+    from hil_shared.conditions import get_condition
 
     bus = BusConfig().resolved()
     env = dict(os.environ)

@@ -72,7 +72,7 @@ def _pins(pin: bool) -> tuple[list[str], list[str]]:
 
 
 def lockstep_run(dut_cmd: list[str], duration_s: float, record: bool, pin: bool = True) -> dict:
-    from hil.bus import BusConfig
+    from hil_shared.bus import BusConfig
 
     bus = BusConfig().resolved()
     env = _env(bus)
@@ -106,7 +106,7 @@ def _echo_main() -> int:
     """The far end of the round-trip measurement: answer every frame 0x110 with a frame 0x100."""
     import can
 
-    from hil.bus import BusConfig, BusEndpoint
+    from hil_shared.bus import BusConfig, BusEndpoint
 
     ep = BusEndpoint(BusConfig.from_env(), "echo")
     reply = can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False)
@@ -126,7 +126,7 @@ def _echo_main() -> int:
 def bus_roundtrip_us(n: int = 3000) -> float:
     import can
 
-    from hil.bus import BusConfig, BusEndpoint
+    from hil_shared.bus import BusConfig, BusEndpoint
 
     bus = BusConfig().resolved()
     echo = subprocess.Popen([sys.executable, __file__, "--echo"], env=_env(bus))

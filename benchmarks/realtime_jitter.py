@@ -48,7 +48,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def realtime_run(duration_s: float, record: bool, dut: str, cpu: str, period_us: int = 1000) -> dict:
-    from hil.bus import BusConfig
+    from hil_shared.bus import BusConfig
 
     bus = BusConfig().resolved()
     env = dict(os.environ)

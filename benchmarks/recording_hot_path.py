@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.recording import RunRecorder
+from plant_emulator.recording import RunRecorder
 
 NAMES = tuple(f"s{i}_m" for i in range(96)) + ("force_N",)
 

@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/recording_size.py [--seconds S] [--lockstep-speed X]
 
-Drives a :class:`hil.recording.RunRecorder` with the calls of a lockstep run of
+Drives a :class:`hil_shared.recording.RunRecorder` with the calls of a lockstep run of
 the reference emulator: per step one tick, the three plant frames and the DUT's
 command frame (real payloads from the project DBC), the true plant values of
 the real model (``plant_emulator.model.plant.Plant`` stepped with a sine drive,
@@ -33,8 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.protocol.codec import default_protocol
-from hil.recording import RunRecorder, read_recording
+from hil_shared.protocol.codec import default_protocol
+from hil_shared.recording import read_recording
+from plant_emulator.recording import RunRecorder
 
 PAPER_CAMPAIGN_SIMULATED_S = 222.0
 
@@ -118,7 +119,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds recorded (default 10)")
     ap.add_argument("--lockstep-speed", type=float, default=10.0, help="pace of the calls, x real time")
     args = ap.parse_args()
-    import hil.recording as impl
+    import hil_shared.recording as impl
 
     with tempfile.TemporaryDirectory() as d:
         res = run(args.seconds, args.lockstep_speed, Path(d) / "recording.mcap")

@@ -3,9 +3,9 @@
     python benchmarks/reference_seeds.py                 # seeds 0-9, every controller and paper condition
     python benchmarks/reference_seeds.py --seeds 0-1 --controllers pid,pl --jobs 2 --json out.json
 
-Runs in-process (:mod:`hil.harness.inprocess`: the emulator's loop and the DUT runtime
+Runs in-process (:mod:`hil.inprocess`: the emulator's loop and the DUT runtime
 on python-can's virtual bus; lockstep gives the same numbers as two-process runs),
-judged by the same rules as ``hil run`` (:func:`hil.harness.verdict.evaluate_inprocess`)
+judged by the same rules as ``hil run`` (:func:`hil.verdict.evaluate_inprocess`)
 against each condition's default limits.  Prints, per controller and condition, how
 many seeds passed and the spread of the judged force figures with the tightest margin
 (limit / value: 2.0 means the figure is half its bound), and exits 1 if any run did not
@@ -34,10 +34,10 @@ def judge_reference(controller: str, condition: str, seed: int) -> dict:
     """One in-process run of a reference controller, judged: outcome, reason, every measurement."""
     from dut_adapters.reference.firmware import ReferenceFirmware
     from dut_adapters.reference.options import ReferenceOptions
-    from hil.conditions import get_condition
-    from hil.harness.inprocess import run_inprocess
-    from hil.harness.verdict import evaluate_inprocess
-    from hil.limits import run_limits
+    from hil_shared.conditions import get_condition
+    from hil.inprocess import run_inprocess
+    from hil.verdict import evaluate_inprocess
+    from hil_shared.limits import run_limits
 
     period_s = 1e-3
     t0 = time.monotonic()
@@ -92,7 +92,7 @@ def _seeds(text: str) -> list[int]:
 
 def main(argv: list[str] | None = None) -> int:
     from dut_adapters.reference.control import CONTROLLERS
-    from hil.conditions import PAPER_CONDITION_IDS
+    from hil_shared.conditions import PAPER_CONDITION_IDS
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", default="0-9", help="seeds, e.g. 0-9 or 0,3,5-7 (default 0-9)")

@@ -54,14 +54,14 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default=None, metavar="FILE", help="cProfile table (own time) to FILE")
     args = ap.parse_args(argv)
 
-    import hil.bus as bus_mod
+    import hil_shared.bus as bus_mod
     from dut_adapters.reference.firmware import ReferenceFirmware
     from dut_adapters.reference.options import ReferenceOptions
     from dut_adapters.runtime.node import DutNode
     from dut_adapters.runtime.options import RuntimeOptions
-    from hil.bus import BusConfig, BusEndpoint
-    from hil.protocol.codec import default_protocol
-    from hil.run_settings import RunSettings
+    from hil_shared.bus import BusConfig, BusEndpoint
+    from hil_shared.protocol.codec import default_protocol
+    from hil_shared.run_settings import RunSettings
     from plant_emulator.session import prepare, run, spec_from_settings
 
     bus = BusConfig().resolved()

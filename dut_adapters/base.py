@@ -24,9 +24,9 @@ from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Mapping
 
-from hil.bus import BusConfig
-from hil.errors import DutError
-from hil.process import now_iso as _now_iso
+from hil_shared.bus import BusConfig
+from hil_shared.errors import DutError
+from hil_shared.process import now_iso as _now_iso
 
 
 class DutAdapter(ABC):

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 from dut_adapters.runtime.firmware import Firmware, WireInputs
 from dut_adapters.runtime.node import DutNode
-from hil import settings
-from hil.settings import setting
+from hil_shared import settings
+from hil_shared.settings import setting
 
 D = ("dut",)
 
@@ -77,7 +77,7 @@ class ReplayFirmware(Firmware):
     """The recorded DUT's answer to each step, open loop (zeros for a step with no recorded answer)."""
 
     def __init__(self, source: str) -> None:
-        from hil.recording.canlog import dut_commands
+        from hil_shared.recording.canlog import dut_commands
 
         self.source = source
         self.table = dut_commands(source)

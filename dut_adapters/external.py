@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hil.bus import BusConfig
+from hil_shared.bus import BusConfig
 
-from hil.process import now_iso as _now_iso
+from hil_shared.process import now_iso as _now_iso
 
 from .base import DutAdapter
 

@@ -19,7 +19,7 @@ variables (documented in ``docs/dut.md``):
 =================== =========================================================
 
 stdout and stderr go to ``run_dir/dut.stdout`` and ``run_dir/dut.stderr``.
-The process is a :class:`~hil.process.ManagedProcess`: its own session, so
+The process is a :class:`~hil_shared.process.ManagedProcess`: its own session, so
 SIGTERM/SIGKILL reach any children it started as well, and descendants that left
 the session are found by their inherited token and stopped with it; it dies
 with the harness (``PR_SET_PDEATHSIG``, SIGKILL).  A DUT whose program is a
@@ -33,12 +33,12 @@ import signal
 from pathlib import Path
 from typing import Sequence
 
-from hil import rundir
-from hil.bus import BusConfig
-from hil.errors import DutError, HilError
-from hil.process import ManagedProcess
-from hil.protocol.codec import DEFAULT_DBC, ENV_DBC
-from hil.run_settings import ENV_PERIOD
+from hil_shared import rundir
+from hil_shared.bus import BusConfig
+from hil_shared.errors import DutError, HilError
+from hil_shared.process import ManagedProcess
+from hil_shared.protocol.codec import DEFAULT_DBC, ENV_DBC
+from hil_shared.run_settings import ENV_PERIOD
 
 from .base import DutAdapter
 

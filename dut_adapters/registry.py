@@ -15,7 +15,7 @@ from __future__ import annotations
 import importlib
 from importlib.metadata import entry_points
 
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 from .base import DutAdapter
 

@@ -30,8 +30,8 @@ from typing import Sequence
 
 from dut_adapters.process import ProcessAdapter
 from dut_adapters.runtime.firmware import Firmware, WireInputs
-from hil.errors import ConfigError, DutError
-from hil.rundir import ENV_RUN_DIR
+from hil_shared.errors import ConfigError, DutError
+from hil_shared.rundir import ENV_RUN_DIR
 
 ABI_VERSION = 1
 FW_SENSORS_ANALOG, FW_SENSORS_MOTION = 1, 2
@@ -176,7 +176,7 @@ PROG = "python -m dut_adapters.sharedlib"
 def sharedlib_argv(library: str | os.PathLike, fw_args: Sequence[str] = (), runtime_options=None,
                    python: str | None = None) -> list[str]:
     """The argv that hosts ``library``: ``python -m dut_adapters.sharedlib --library ...`` (runtime flags added)."""
-    from hil import settings
+    from hil_shared import settings
 
     argv = [python or sys.executable, "-m", "dut_adapters.sharedlib"]
     if runtime_options is not None:

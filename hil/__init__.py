@@ -9,12 +9,11 @@ The public API (``docs/api.md``)::
     res.outcome, res.reason, res.measurements, res.run_dir
     res = hil.load_run("runs/table1-1-pid-20261216-120000-1")    # read a run back
 
-Two floors live in this package: the kernel (every module directly under ``hil/``:
-protocol, bus, clocks, settings, conditions, limits, the run-directory documents,
-recording), which imports nothing of ``plant_emulator``, ``dut_adapters``,
-``reports`` or ``hil.harness``; and :mod:`hil.harness` (run supervision, verdicts,
-campaigns, CLI, pytest plugin), the one top floor.  The names below are loaded
-lazily, so ``import hil`` stays cheap in the emulator and DUT processes.
+This package is the top floor: run supervision, verdicts, campaigns, the CLI and
+the pytest plugin, the only one that imports ``plant_emulator``, ``dut_adapters`` and
+``reports``.  They all stand on :mod:`hil_shared` (protocol, bus, settings,
+conditions, limits, run-directory documents, recording format).  The names below are
+loaded lazily, so ``import hil`` (and the ``hil`` command's start) stays cheap.
 """
 
 from __future__ import annotations
@@ -27,14 +26,14 @@ __all__ = ["run", "load_run", "RunResult", "Measurement", "Condition", "RunSetti
            "ConfigError", "get_condition", "__version__"]
 
 _LAZY = {
-    "RunResult": ("hil.documents", "RunResult"),
-    "Measurement": ("hil.documents", "Measurement"),
-    "Condition": ("hil.conditions", "Condition"),
-    "get_condition": ("hil.conditions", "get_condition"),
-    "RunSettings": ("hil.run_settings", "RunSettings"),
-    "BusConfig": ("hil.bus", "BusConfig"),
-    "HilError": ("hil.errors", "HilError"),
-    "ConfigError": ("hil.errors", "ConfigError"),
+    "RunResult": ("hil_shared.documents", "RunResult"),
+    "Measurement": ("hil_shared.documents", "Measurement"),
+    "Condition": ("hil_shared.conditions", "Condition"),
+    "get_condition": ("hil_shared.conditions", "get_condition"),
+    "RunSettings": ("hil_shared.run_settings", "RunSettings"),
+    "BusConfig": ("hil_shared.bus", "BusConfig"),
+    "HilError": ("hil_shared.errors", "HilError"),
+    "ConfigError": ("hil_shared.errors", "ConfigError"),
 }
 
 
@@ -48,8 +47,8 @@ def run(condition: Any, dut: Any = "pid", *, progress: bool = False, **settings:
     ``nominal_set``, ...; ``docs/settings.md``).  Raises :class:`ConfigError` before
     anything starts for anything invalid.
     """
-    from hil.harness.run import run as run_request
-    from hil.harness.spec import request_from_kwargs
+    from hil.runner import run as run_request
+    from hil.spec import request_from_kwargs
 
     return run_request(request_from_kwargs(condition, dut, **settings), progress=progress)
 
@@ -58,8 +57,8 @@ def load_run(path: Any) -> "RunResult":  # noqa: F821
     """The :class:`RunResult` of a run directory (or of a ``result.json`` path); ConfigError if unreadable."""
     from pathlib import Path
 
-    from hil.documents import RunResult
-    from hil.rundir import RunDir
+    from hil_shared.documents import RunResult
+    from hil_shared.rundir import RunDir
 
     p = Path(path)
     return RunResult.load(RunDir(p).result if p.is_dir() else p)

@@ -4,7 +4,7 @@ import sys
 
 
 def _main() -> int:
-    from hil.harness.cli import main
+    from hil.cli import main
 
     return main()
 

@@ -1,10 +1,10 @@
-"""Fault injection at run time: apply a validated :class:`~hil.faults.FaultSchedule` per step.
+"""Fault injection at run time: apply a validated :class:`~hil_shared.faults.FaultSchedule` per step.
 
 The loop calls :meth:`FaultInjector.on_step` once per step (only when anything is
 scheduled), :meth:`FaultInjector.apply_sensors` on each reading (only while a
 sensor fault is active), and the link passes its outgoing frames through
 :class:`BusFaults` (only while a bus fault is active), so a run without faults
-pays nothing.  The fault-table format itself is the kernel's (:mod:`hil.faults`).
+pays nothing.  The fault-table format itself is the kernel's (:mod:`hil_shared.faults`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import random
 from dataclasses import replace
 from typing import Callable, Sequence
 
-from hil.faults import (BusFault,
+from hil_shared.faults import (BusFault,
                         FaultSchedule, SensorFault)
 
 __all__ = ["FaultInjector", "BusFaults"]

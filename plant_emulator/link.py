@@ -3,7 +3,7 @@
 :class:`PlantLink` sends the plant's frames (``PlantAnalog``, ``PlantMotion``,
 ``ForceSetpoint`` of each step, ``PlantStatus``) and reads the DUT's
 (``DutCommand``, ``DutHeartbeat``).  It counts every frame per message in
-:class:`~hil.protocol.e2e.FrameStats` (sent, received, lost and
+:class:`~hil_shared.protocol.e2e.FrameStats` (sent, received, lost and
 repeated by rolling counter, stale, corrupt, malformed kinds), keeps the
 newest command that answers the step the plant is waiting on, and tracks the
 DUT's heartbeat state.  It knows nothing about the model or the clock mode.
@@ -26,9 +26,9 @@ from typing import Callable
 
 import can
 
-from hil.bus import BusEndpoint
-from hil.protocol.codec import Protocol
-from hil.protocol.e2e import CounterMonitor, FrameStats
+from hil_shared.bus import BusEndpoint
+from hil_shared.protocol.codec import Protocol
+from hil_shared.protocol.e2e import CounterMonitor, FrameStats
 
 __all__ = ["PlantLink", "TX_MESSAGES", "RX_MESSAGES"]
 

@@ -1,13 +1,13 @@
 """The plant emulator process: one run from a spec to ``emulator.json``.
 
 ``python -m plant_emulator`` (and ``hil emulate``) call :func:`main`.  The harness
-starts it with ``--spec RUN_DIR/spec.json`` (an :class:`~hil.documents.EmulatorSpec`:
+starts it with ``--spec RUN_DIR/spec.json`` (an :class:`~hil_shared.documents.EmulatorSpec`:
 the emulator-scoped run settings and the resolved condition); run by hand it takes
 the same settings as flags (``hil emulate --help``), derived from
-:class:`~hil.run_settings.RunSettings`.  One call plays one condition against a DUT
+:class:`~hil_shared.run_settings.RunSettings`.  One call plays one condition against a DUT
 on the bus (``docs/protocol.md``) and writes ``RUN_DIR/recording.mcap`` and, last,
 after the recording is closed, ``RUN_DIR/emulator.json``
-(:class:`~hil.documents.EmulatorSummary`).
+(:class:`~hil_shared.documents.EmulatorSummary`).
 
 Exit codes: 0 finished; 2 configuration error (nothing run, no recording);
 3 safe stop (the run ended early; the summary says why); 4 internal error;
@@ -27,13 +27,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hil import metrics, rundir, settings
-from hil.bus import BusConfig
-from hil.conditions import Condition, condition_from_document, resolve_condition
-from hil.documents import EmulatorSpec, EmulatorSummary, EmulatorTiming, ForceError, SafeStop, Steps, versions
-from hil.errors import ConfigError, HilError
-from hil.faults import FaultSchedule, parse_faults
-from hil.run_settings import RunSettings
+from hil_shared import metrics, rundir, settings
+from hil_shared.bus import BusConfig
+from hil_shared.conditions import Condition, condition_from_document, resolve_condition
+from hil_shared.documents import EmulatorSpec, EmulatorSummary, EmulatorTiming, ForceError, SafeStop, Steps, versions
+from hil_shared.errors import ConfigError, HilError
+from hil_shared.faults import FaultSchedule, parse_faults
+from hil_shared.run_settings import RunSettings
 
 __all__ = ["main", "prepare", "run", "spec_from_settings", "EXIT_OK", "EXIT_CONFIG", "EXIT_FAILED", "EXIT_INTERNAL"]
 
@@ -141,9 +141,9 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
 
     ``stop_request`` (:class:`plant_emulator.loop.StopRequest`): set it to end the run early, safely.
     """
-    from hil.bus import BusEndpoint
-    from hil.clock import apply_realtime
-    from hil.protocol.codec import default_protocol
+    from hil_shared.bus import BusEndpoint
+    from plant_emulator.clock import apply_realtime
+    from hil_shared.protocol.codec import default_protocol
     from plant_emulator.link import PlantLink
     from plant_emulator.loop import Outcome, StepLog, run_loop
     from plant_emulator.model.plant import Plant
@@ -166,7 +166,7 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
     t0 = time.perf_counter_ns()
     try:
         if s.record and prep.run_dir is not None:
-            from hil.recording import RunRecorder
+            from plant_emulator.recording import RunRecorder
 
             rec_path = rundir.RunDir(prep.run_dir).recording
             recorder = RunRecorder(rec_path, {

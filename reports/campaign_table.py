@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hil.errors import ConfigError
-from hil.rundir import RunDir
+from hil_shared.errors import ConfigError
+from hil_shared.rundir import RunDir
 
 #: the campaign's table in its output directory (written by ``hil campaign paper``)
 CAMPAIGN_TABLE = "paper_table.json"

@@ -214,7 +214,7 @@ def settings_diff(a: Any, b: Any) -> list[tuple[str, Any, Any]]:
 def diff_runs(run_a: str | os.PathLike, run_b: str | os.PathLike, *, tolerance_N: float = 50.0,
               band_pct: float = 10.0, band_abs: float = 1.0) -> RunDiff:
     """Compare two run directories (A the reference); reads their result.json and recordings."""
-    from hil.rundir import RunDir
+    from hil_shared.rundir import RunDir
     from reports.run_report import load_result
 
     ra, rb = load_result(run_a), load_result(run_b)
@@ -246,8 +246,8 @@ def diff_runs(run_a: str | os.PathLike, run_b: str | os.PathLike, *, tolerance_N
 
 
 def _series(rd):
-    from hil.errors import HilError
-    from hil.recording import read_recording
+    from hil_shared.errors import HilError
+    from hil_shared.recording import read_recording
     from reports.run_series import run_series
 
     if not rd.recording.is_file():
@@ -261,7 +261,7 @@ def _series(rd):
 def diff_figure(run_a: str | os.PathLike, run_b: str | os.PathLike, d: RunDiff, out_png: Path,
                 labels: tuple[str, str] = ("A", "B")) -> Path | None:
     """Both runs' force and force error, and their force difference with the tolerance and the parting time."""
-    from hil.rundir import RunDir
+    from hil_shared.rundir import RunDir
     from reports.run_plots import pyplot, shade_window, thin
 
     sa, sb = _series(RunDir(run_a)), _series(RunDir(run_b))
@@ -425,7 +425,7 @@ def markdown(d: RunDiff | CampaignDiff) -> str:
 
 def write_outputs(d: RunDiff | CampaignDiff, out_dir: Path) -> dict[str, Path]:
     """``diff.json`` and ``diff.md`` in ``out_dir``."""
-    from hil.rundir import write_json
+    from hil_shared.rundir import write_json
 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"json": out_dir / "diff.json", "md": out_dir / "diff.md"}

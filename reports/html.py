@@ -18,10 +18,10 @@ import re
 from pathlib import Path
 from typing import Callable
 
-from hil import rundir
-from hil.errors import HilError
-from hil.rundir import RunDir
-from hil.recording import read_recording
+from hil_shared import rundir
+from hil_shared.errors import HilError
+from hil_shared.rundir import RunDir
+from hil_shared.recording import read_recording
 from reports.campaign_table import load_campaign
 from reports.markdown import markdown_summary
 from reports.paper import label

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from hil.recording import Recording
+from hil_shared.recording import Recording
 from reports.paper import label
 from reports.run_plots import OUTCOME_COLOURS, pyplot, thin
 from reports.run_series import RunSeries, run_series

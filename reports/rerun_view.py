@@ -41,9 +41,9 @@ from typing import Sequence
 
 import numpy as np
 
-from hil.errors import RecordingError
-from hil.recording import Recording, read_recording
-from hil.rundir import RunDir
+from hil_shared.errors import RecordingError
+from hil_shared.recording import Recording, read_recording
+from hil_shared.rundir import RunDir
 
 __all__ = ["make_rrd", "make_overlay_rrd", "log_recording", "view", "pick_truth_columns", "APPLICATION_ID"]
 

@@ -75,7 +75,7 @@ def shade_window(ax, series: RunSeries, label: bool = False) -> None:
 
 
 def run_figure(series: RunSeries, result: Any, out_png: Path, title: str) -> Path:
-    """Write the five-panel figure of one run; ``result`` is its :class:`~hil.documents.RunResult`."""
+    """Write the five-panel figure of one run; ``result`` is its :class:`~hil_shared.documents.RunResult`."""
     plt = pyplot()
     fig, axes = plt.subplots(5, 1, figsize=(11, 12.5), sharex=True,
                              gridspec_kw={"height_ratios": [1.2, 1.0, 1.0, 1.0, 0.8]})

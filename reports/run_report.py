@@ -7,7 +7,7 @@ with the outcome and why, then every measurement with its limit and verdict
 (``result.json``, the recording, the rerun file when there is one).
 
 Input is the run directory's own documents: ``result.json`` read as the typed
-:class:`~hil.documents.RunResult` (a file that is not one is refused with the
+:class:`~hil_shared.documents.RunResult` (a file that is not one is refused with the
 field that was wrong) and ``recording.mcap``.  A run without a readable recording
 still gets its page, with the problem stated where the figure would be.
 """
@@ -19,9 +19,9 @@ import os
 from pathlib import Path
 from typing import Callable
 
-from hil.documents import RunResult
-from hil.errors import ConfigError, HilError
-from hil.rundir import RunDir
+from hil_shared.documents import RunResult
+from hil_shared.errors import ConfigError, HilError
+from hil_shared.rundir import RunDir
 from reports.tables import Link, TableModel
 
 __all__ = ["build_run_report", "load_result", "measurements_table"]
@@ -121,7 +121,7 @@ def build_run_report(run_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     if rd.recording.is_file():
         say(f"reading {rd.recording}")
         try:
-            from hil.recording import read_recording
+            from hil_shared.recording import read_recording
             from reports.run_plots import run_figure
             from reports.run_series import run_series
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.recording import Recording
+from hil_shared.recording import Recording
 from reports.rerun_view import pick_truth_columns
 
 #: the command voltage at which the emulator saturates drive and valve commands (docs/protocol.md)

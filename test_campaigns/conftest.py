@@ -136,7 +136,7 @@ class CampaignSession:
     """
 
     def __init__(self, config: pytest.Config, out: Path) -> None:
-        from hil.harness.campaign import load_campaign_data
+        from hil.campaign import load_campaign_data
 
         self.config = config
         self.out = out
@@ -148,7 +148,7 @@ class CampaignSession:
         self._prefetched = False
 
     def _specs(self, keys):
-        from hil.harness.campaign import CampaignSettings, make_cells
+        from hil.campaign import CampaignSettings, make_cells
 
         out = []
         for cond, ctrl in keys:
@@ -159,7 +159,7 @@ class CampaignSession:
 
     def run(self, condition: str, controller: str):
         """Run (once per session) one cell of the paper campaign; returns its CellRun."""
-        from hil.harness.campaign.engine import run_cell
+        from hil.campaign.engine import run_cell
 
         key = (condition, controller)
         if key not in self.cells:
@@ -177,7 +177,7 @@ class CampaignSession:
         if self._prefetched:
             return
         self._prefetched = True
-        from hil.harness.campaign import default_jobs, run_cells
+        from hil.campaign import default_jobs, run_cells
 
         base = self.data.baseline
         wanted: list[tuple[str, str]] = []
@@ -199,7 +199,7 @@ class CampaignSession:
             self.cells[(spec.condition, spec.controller)] = cell
 
     def rows(self) -> list[dict]:
-        from hil.harness.campaign import build_rows
+        from hil.campaign import build_rows
 
         order_c = {c: i for i, c in enumerate(self.data.conditions)}
         order_k = {c: i for i, c in enumerate(self.data.controllers)}
@@ -231,7 +231,7 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
     state = config.stash.get(_STATE, None)
     if state is None or not state.cells:
         return
-    from hil.harness.campaign import CampaignVerdict, format_table, write_paper_table
+    from hil.campaign import CampaignVerdict, format_table, write_paper_table
 
     rows = state.rows()
     opt = config.getoption("--campaign-table", None)

@@ -27,7 +27,7 @@ from typing import Any, Mapping
 
 from hypothesis import strategies as st
 
-from hil.conditions import Condition, Profile
+from hil_shared.conditions import Condition, Profile
 from plant_emulator.model.params import load_plant_params
 from plant_emulator.model.uncertainty import consistent
 

@@ -7,10 +7,10 @@ import math
 
 import pytest
 
-from hil.errors import ConfigError
-from hil.harness.campaign import (CampaignSettings, CampaignVerdict, CellRun, build_rows, format_table,
+from hil_shared.errors import ConfigError
+from hil.campaign import (CampaignSettings, CampaignVerdict, CellRun, build_rows, format_table,
                                   load_campaign_data, make_cells, run_paper_campaign, write_paper_table)
-from hil.harness.cli import main
+from hil.cli import main
 
 DATA = load_campaign_data()
 
@@ -145,9 +145,9 @@ def test_a_cell_run_in_the_campaign_equals_the_same_cell_run_alone(tmp_path):
     import dataclasses
 
     import hil
-    from hil.harness.campaign.data import load_campaign_data
-    from hil.harness.campaign.engine import run_cells
-    from hil.harness.campaign.paper import make_cells
+    from hil.campaign.data import load_campaign_data
+    from hil.campaign.engine import run_cells
+    from hil.campaign.paper import make_cells
 
     patient = {"heartbeat_timeout_s": 5.0, "lockstep_timeout_s": 10.0}  # liveness only: a loaded machine is slow
     cs = CampaignSettings(out=str(tmp_path / "campaign"), conditions=("table1-2",), controllers=("vl",),

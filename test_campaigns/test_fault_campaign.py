@@ -24,7 +24,7 @@ import shlex
 import numpy as np
 import pytest
 
-from hil.conditions import get_condition
+from hil_shared.conditions import get_condition
 
 FAULT_AT_S = 0.4
 FAULT_STEP = 400
@@ -110,7 +110,7 @@ def test_in_range_sensor_fault_is_ridden_through_with_a_larger_force_error(run_f
                   name=f"sensor-p1-{mode}")
     _assert_ridden_through(r)  # plausible voltages: no plausibility check can see them
     assert r["force_error"]["rms_N"] > baseline["force_error"]["rms_N"]
-    from hil.recording import read_recording
+    from hil_shared.recording import read_recording
     from pathlib import Path
 
     rec = read_recording(Path(r["run_dir"]) / "recording.mcap")

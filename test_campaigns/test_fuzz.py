@@ -49,8 +49,8 @@ from hypothesis import given, note
 from hypothesis.errors import InvalidArgument
 
 import strategies as S
-from hil.conditions import condition_toml
-from hil.harness.campaign import load_campaign_data
+from hil_shared.conditions import condition_toml
+from hil.campaign import load_campaign_data
 
 LIMITS = load_campaign_data().fuzz
 _EXAMPLE = itertools.count(1)
@@ -74,8 +74,8 @@ def _note(text: str) -> None:
 def _run(executor, example_dir: Path, draw: S.Draw, *controllers: str):
     """Lockstep runs of ``controllers`` on the draw, on the session's executor (``--hil-executor``; side by side
     on dask workers); notes how to repeat each."""
-    from hil.harness.campaign import CellSpec, run_cells
-    from hil.harness.spec import request_from_kwargs
+    from hil.campaign import CellSpec, run_cells
+    from hil.spec import request_from_kwargs
 
     cells = []
     for controller in controllers:

@@ -36,9 +36,9 @@ from pathlib import Path
 
 import pytest
 
-from hil.harness.campaign import CellSpec, load_campaign_data, run_cells
-from hil.harness.campaign.engine import default_jobs
-from hil.harness.spec import request_from_kwargs
+from hil.campaign import CellSpec, load_campaign_data, run_cells
+from hil.campaign.engine import default_jobs
+from hil.spec import request_from_kwargs
 
 HERE = Path(__file__).resolve().parent
 MUTANT_DIR = HERE / "mutants"

@@ -15,10 +15,10 @@ import math
 
 import pytest
 
-from hil.conditions import get_condition
-from hil.harness.campaign import CampaignVerdict, CellRun, build_rows, format_table, load_campaign_data
+from hil_shared.conditions import get_condition
+from hil.campaign import CampaignVerdict, CellRun, build_rows, format_table, load_campaign_data
 from dut_adapters.reference.control import OUR_CONTROLLERS, PAPER_CONTROLLERS
-from hil.harness.campaign.data import CampaignData, Threshold
+from hil.campaign.data import CampaignData, Threshold
 
 DATA = load_campaign_data()
 CONDITIONS = DATA.conditions
@@ -174,7 +174,7 @@ def test_paper_cell(condition, controller, campaign, hil_record_run, request):
 
 def test_variant_cells_rerun_the_asserted_cells_on_seeded_plants(tmp_path):
     """--variants N: every asserted cell and its baseline again on N plants from the bands, the same for each cell."""
-    from hil.harness.campaign import CampaignSettings, make_cells
+    from hil.campaign import CampaignSettings, make_cells
 
     cs = CampaignSettings(conditions=("table2-1",), controllers=("pt", "pl"), variants=2)
     cells = make_cells(cs, DATA, tmp_path)

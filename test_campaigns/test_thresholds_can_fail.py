@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.harness.campaign import (CampaignSettings, CampaignVerdict, build_rows, load_campaign_data, make_cells,
+from hil.campaign import (CampaignSettings, CampaignVerdict, build_rows, load_campaign_data, make_cells,
                                   run_cells)
 
 WRONG_DUT = Path(__file__).with_name("wrong_dut.py")

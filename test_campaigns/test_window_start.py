@@ -5,7 +5,7 @@ controller in one loop, the figures of a lockstep ``hil run``): every asserted c
 campaign file and its PID baseline run once with their traces; the force error is then
 taken over windows starting at 0.5, 0.75, 1.0, 1.25 and 1.5 s (the conditions' own start is
 1.0 s) and each start's rows are judged with the campaign's own bands
-(:func:`hil.harness.campaign.build_rows`).  The verdict of every cell must be the same for
+(:func:`hil.campaign.build_rows`).  The verdict of every cell must be the same for
 every start.
 
 It does not hold today (strict xfail: the test fails the suite as soon as it passes, so the
@@ -27,8 +27,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import calibrate  # noqa: E402
 
-from hil.harness.campaign import CellRun, build_rows, load_campaign_data  # noqa: E402
-from hil.metrics import force_error_stats  # noqa: E402
+from hil.campaign import CellRun, build_rows, load_campaign_data  # noqa: E402
+from hil_shared.metrics import force_error_stats  # noqa: E402
 
 DATA = load_campaign_data()
 STARTS_S = (0.5, 0.75, 1.0, 1.25, 1.5)

@@ -16,8 +16,8 @@ import os
 import signal
 import time
 
-from hil.bus import BusConfig, BusEndpoint
-from hil.protocol.codec import Protocol
+from hil_shared.bus import BusConfig, BusEndpoint
+from hil_shared.protocol.codec import Protocol
 
 BAD_AFTER_STEPS = int(os.environ.get("BAD_AFTER_STEPS", "300"))
 

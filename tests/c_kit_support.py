@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.harness.cli import main as hil_main
+from hil.cli import main as hil_main
 
 _BUILDS: dict[str, object] = {}
 _REFERENCE_RUNS: dict[str, tuple] = {}

@@ -12,8 +12,8 @@ import signal
 import sys
 import time
 
-from hil.bus import BusConfig, BusEndpoint
-from hil.protocol.codec import Protocol
+from hil_shared.bus import BusConfig, BusEndpoint
+from hil_shared.protocol.codec import Protocol
 
 A1, A2 = 1.2566e-3, 7.658e-4  # m^2
 P_GAIN_MV_PER_PA, P_OFFSET_MV = float(os.environ.get("DUT_P_GAIN", "4e-4")), float(os.environ.get("DUT_P_OFFSET", "0"))

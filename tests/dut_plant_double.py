@@ -9,8 +9,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from hil.bus import BusConfig, BusEndpoint
-from hil.protocol.codec import default_protocol
+from hil_shared.bus import BusConfig, BusEndpoint
+from hil_shared.protocol.codec import default_protocol
 
 
 @dataclass

@@ -23,9 +23,9 @@ import signal
 import sys
 import time
 
-from hil.bus import BusConfig, BusEndpoint
-from hil.protocol.codec import default_protocol
-from hil.protocol.e2e import CounterMonitor, FrameStats
+from hil_shared.bus import BusConfig, BusEndpoint
+from hil_shared.protocol.codec import default_protocol
+from hil_shared.protocol.e2e import CounterMonitor, FrameStats
 
 
 def main() -> int:

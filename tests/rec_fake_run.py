@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 import time
 
-from hil.recording import RunRecorder
+from plant_emulator.recording import RunRecorder
 
 TRUTH_NAMES = ("force_N", "p1_Pa", "p2_Pa", "x_p_m", "x_L_m")
 PERIOD_S = 1e-3

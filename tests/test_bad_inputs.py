@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 import hil
-from hil.harness.cli import main
+from hil.cli import main
 
 HERE = Path(__file__).resolve().parent
 PY = sys.executable
@@ -159,7 +159,7 @@ def test_emulator_options_out_of_range_are_refused_before_anything_starts(tmp_pa
 
 @pytest.mark.parametrize("cpu", ["banana", "4096", "-1"])
 def test_an_emulator_only_setting_out_of_range_is_refused_by_hil_run_before_anything_starts(tmp_path, cpu):
-    from hil.errors import ConfigError
+    from hil_shared.errors import ConfigError
 
     with pytest.raises(ConfigError, match=f"cpu = '{cpu}': expected auto, none, or a CPU index this process may use"):
         hil.run("table1-1", cpu=cpu, out=str(tmp_path / "runs"))

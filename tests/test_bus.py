@@ -11,9 +11,9 @@ import time
 import can
 import pytest
 
-from hil.bus import BusConfig, BusEndpoint, afcan_available, is_host_local_group
-from hil.errors import ConfigError
-from hil.protocol import Protocol
+from hil_shared.bus import BusConfig, BusEndpoint, afcan_available, is_host_local_group
+from hil_shared.errors import ConfigError
+from hil_shared.protocol import Protocol
 
 PROTO = Protocol()
 
@@ -69,8 +69,8 @@ def test_frames_cross_processes_and_parallel_runs_do_not_hear_each_other():
     script = textwrap.dedent(
         """
         import sys, time
-        from hil.bus import BusConfig, BusEndpoint
-        from hil.protocol import Protocol
+        from hil_shared.bus import BusConfig, BusEndpoint
+        from hil_shared.protocol import Protocol
         p = Protocol()
         with BusEndpoint(BusConfig.from_env(), "sender") as ep:
             time.sleep(0.3)

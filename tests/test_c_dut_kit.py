@@ -37,10 +37,10 @@ from dut_adapters.c import KIT_DIR, build  # noqa: E402
 from dut_adapters.reference import reference_argv  # noqa: E402
 from dut_adapters.reference.nominal import load_nominal_params  # noqa: E402
 from dut_adapters.runtime.options import RuntimeOptions  # noqa: E402
-from hil import settings  # noqa: E402
-from hil.bus import BusConfig, afcan_available  # noqa: E402
-from hil.documents import DutReport  # noqa: E402
-from hil.protocol.codec import DEFAULT_DBC, Protocol  # noqa: E402
+from hil_shared import settings  # noqa: E402
+from hil_shared.bus import BusConfig, afcan_available  # noqa: E402
+from hil_shared.documents import DutReport  # noqa: E402
+from hil_shared.protocol.codec import DEFAULT_DBC, Protocol  # noqa: E402
 
 PROTO = Protocol()
 N_STEPS = 100

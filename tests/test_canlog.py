@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import hil
-from hil.conditions import get_condition
-from hil.harness.cli import main
-from hil.recording import read_recording
-from hil.recording.canlog import FORMATS, dut_commands, frames_of
+from hil_shared.conditions import get_condition
+from hil.cli import main
+from hil_shared.recording import read_recording
+from hil_shared.recording.canlog import FORMATS, dut_commands, frames_of
 
 COND = get_condition("table1-1").with_overrides(id="short", duration_s=1.2, settle_s=0.5, ramp_s=0.2)
 
@@ -69,7 +69,7 @@ def test_replay_from_an_exported_can_log_drives_the_same_commands(pid_run, tmp_p
     assert from_log.keys() == from_run.keys() and len(from_run) == 1200
     assert all(np.allclose(from_log[k], from_run[k], atol=1e-9) for k in from_run)
     cond_file = tmp_path / "c.toml"
-    from hil.conditions import condition_toml
+    from hil_shared.conditions import condition_toml
 
     cond_file.write_text(condition_toml(COND))
     code = main(["replay", str(log), "--condition", "short", "--conditions-file", str(cond_file),

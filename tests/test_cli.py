@@ -5,10 +5,10 @@ import sys
 
 import pytest
 
-from hil.harness.cli import SUBCOMMANDS, build_parser, main
-from hil.harness.cli.run import request_from_args
-from hil.harness.result import summary_table, verdict_line
-from hil.documents import Measurement, RunResult
+from hil.cli import SUBCOMMANDS, build_parser, main
+from hil.cli.run import request_from_args
+from hil.result import summary_table, verdict_line
+from hil_shared.documents import Measurement, RunResult
 
 
 def test_subcommand_table_lists_every_command():

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.conditions import PAPER_CONDITION_IDS, builtin_conditions, get_condition, load_conditions
-from hil.errors import ConfigError
+from hil_shared.conditions import PAPER_CONDITION_IDS, builtin_conditions, get_condition, load_conditions
+from hil_shared.errors import ConfigError
 
 
 def test_paper_conditions_match_experiments_table():

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.config import Key, Schema
-from hil.errors import ConfigError
+from hil_shared.config import Key, Schema
+from hil_shared.errors import ConfigError
 
 SCHEMA = Schema(
     "demo",

@@ -9,7 +9,7 @@ import pytest
 
 from dut_adapters.reference import nominal as nom
 from dut_adapters.reference.nominal import load_nominal_params
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 
 def test_bundled_file_loads_and_gives_linear_params():
@@ -21,7 +21,7 @@ def test_bundled_file_loads_and_gives_linear_params():
 
 
 def test_every_declared_key_is_in_the_bundled_file():
-    from hil.config import read_toml_flat
+    from hil_shared.config import read_toml_flat
 
     flat = read_toml_flat(nom.DEFAULT_PATH)
     assert set(flat) == {k.name for k in nom.KEYS}

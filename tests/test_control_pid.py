@@ -10,7 +10,7 @@ from dut_adapters.reference.control import CONTROLLERS, Commands, Measurements, 
 from dut_adapters.reference.control.controllers import pressure_refs
 from dut_adapters.reference.control.pid import PID
 from dut_adapters.reference.nominal import load_nominal_params
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 DT = 1e-3
 

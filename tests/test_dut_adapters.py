@@ -12,8 +12,8 @@ from dut_adapters.base import DutAdapter
 from dut_adapters.external import ExternalAdapter
 from dut_adapters.process import ProcessAdapter
 from dut_adapters.registry import adapter_names, get_adapter_class, make_adapter
-from hil.bus import BusConfig
-from hil.errors import ConfigError, DutError
+from hil_shared.bus import BusConfig
+from hil_shared.errors import ConfigError, DutError
 
 PY = sys.executable
 IGNORES_SIGTERM = [PY, "-c", "import signal, time\nsignal.signal(signal.SIGTERM, signal.SIG_IGN)\n"

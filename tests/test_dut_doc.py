@@ -10,8 +10,8 @@ from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 from dut_adapters.c.contract_doc import DUT_DOC, KIT_DOC, SECTIONS, update
 from dut_adapters.reference.nominal import load_nominal_params
 from dut_adapters.runtime.options import RuntimeOptions
-from hil import settings
-from hil.protocol.codec import Protocol
+from hil_shared import settings
+from hil_shared.protocol.codec import Protocol
 
 ROOT = Path(__file__).resolve().parents[1]
 

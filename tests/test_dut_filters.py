@@ -10,7 +10,7 @@ from scipy.signal import butter, lfilter
 from dut_adapters.reference.calibration import RPM_TO_RAD_S, Calibration, LinearSensor
 from dut_adapters.reference.biquad import Biquad, butter2_lowpass
 from dut_adapters.reference.nominal import load_nominal_params
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 FS = 1000.0
 

@@ -13,9 +13,9 @@ from dut_adapters.reference.firmware import ReferenceFirmware
 from dut_adapters.reference.nominal import load_nominal_params
 from dut_adapters.reference.options import ReferenceOptions
 from dut_adapters.runtime.options import RuntimeOptions
-from hil import settings
-from hil.bus import BusConfig
-from hil.errors import ConfigError
+from hil_shared import settings
+from hil_shared.bus import BusConfig
+from hil_shared.errors import ConfigError
 
 ENV = BusConfig().resolved().to_env()
 

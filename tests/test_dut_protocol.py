@@ -15,7 +15,7 @@ from dut_adapters.reference import reference_argv  # noqa: E402
 from dut_adapters.reference.options import ReferenceOptions  # noqa: E402
 from dut_adapters.reference.calibration import Calibration  # noqa: E402
 from dut_adapters.reference.nominal import load_nominal_params  # noqa: E402
-from hil.bus import BusConfig  # noqa: E402
+from hil_shared.bus import BusConfig  # noqa: E402
 
 CAL = Calibration.from_nominal(load_nominal_params())
 P1_MV = CAL.pressure.to_mV(2.0e6)

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from dut_adapters.doubles import ConstantFirmware, DoubleOptions, ScriptedNode
-from hil.harness.inprocess import run_inprocess
-from hil.recording import read_recording
+from hil.inprocess import run_inprocess
+from hil_shared.recording import read_recording
 
 
 def _double(**script):
@@ -117,7 +117,7 @@ def test_actuation_delay_applies_the_command_d_steps_later(tmp_path):
 
 def test_the_recorded_force_error_agrees_with_the_summary(tmp_path):
     r = _run(tmp_path, duration_s=1.5, kp=0.002)
-    from hil.metrics import force_error_stats
+    from hil_shared.metrics import force_error_stats
 
     rec = read_recording(r.run_dir / "recording.mcap")
     assert rec.truth.n_rows == rec.command.n_rows == rec.setpoint.n_rows == 1500

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.bus import BusConfig
-from hil.recording import read_recording
+from hil_shared.bus import BusConfig
+from hil_shared.recording import read_recording
 
 HERE = Path(__file__).resolve().parent
 TEST_DUT = HERE / "emu_dut_simple.py"

@@ -10,13 +10,13 @@ import time
 import numpy as np
 import pytest
 
-from hil import metrics
-from hil.clock import LockstepClock, PeriodicScheduler, apply_realtime
-from hil.errors import ConfigError
-from hil.conditions import get_condition
-from hil.documents import EmulatorSpec, EmulatorSummary
-from hil.faults import parse_faults
-from hil.settings import parse_assignment
+from hil_shared import metrics
+from plant_emulator.clock import LockstepClock, PeriodicScheduler, apply_realtime
+from hil_shared.errors import ConfigError
+from hil_shared.conditions import get_condition
+from hil_shared.documents import EmulatorSpec, EmulatorSummary
+from hil_shared.faults import parse_faults
+from hil_shared.settings import parse_assignment
 from plant_emulator.session import main, parse, prepare
 
 
@@ -145,7 +145,7 @@ def test_assignments_are_numbers_never_evaluated():
 
 
 def _spec_file(tmp_path, **settings_values):
-    from hil.conditions import get_condition
+    from hil_shared.conditions import get_condition
 
     spec = EmulatorSpec(run_dir=str(tmp_path / "run"), settings=settings_values,
                         condition=get_condition(settings_values.get("condition", "table2-1")).as_dict())

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from hil.bus import afcan_available
-from hil.harness.cli import main
+from hil_shared.bus import afcan_available
+from hil.cli import main
 
 HERE = Path(__file__).parent
 CYCLIC = ("PlantAnalog", "PlantMotion", "ForceSetpoint")
@@ -121,7 +121,7 @@ def test_two_simultaneous_runs_on_one_udp_port_do_not_hear_each_other(tmp_path):
     import threading
 
     import hil
-    from hil.bus import unique_multicast_group, unique_port
+    from hil_shared.bus import unique_multicast_group, unique_port
 
     port = unique_port()
     buses = [{"channel": unique_multicast_group(), "port": port} for _ in range(2)]

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from hil.harness.campaign import CampaignSettings, build_rows, load_campaign_data, make_cells, run_cells
-from hil.harness.campaign.executors import (DaskExecutor, ExecutorSettings, LocalExecutor, TOKEN_NAME,
+from hil.campaign import CampaignSettings, build_rows, load_campaign_data, make_cells, run_cells
+from hil.campaign.executors import (DaskExecutor, ExecutorSettings, LocalExecutor, TOKEN_NAME,
                                             make_executor)
-from hil.errors import ConfigError
-from hil.rundir import RunDir
+from hil_shared.errors import ConfigError
+from hil_shared.rundir import RunDir
 
 DURATION_S = 1.4  # past the conditions' 1 s settle time: the metrics window has samples
 FIGURES = ("outcome", "max_force_error_N", "mean_force_error_N", "rms_force_error_N", "max_reduction_pct",
@@ -45,8 +45,8 @@ def _check_run_dirs(runs, root: Path):
 
 
 def test_campaign_flags_choose_the_executor():
-    from hil import settings
-    from hil.harness.cli import build_parser
+    from hil_shared import settings
+    from hil.cli import build_parser
 
     args = build_parser(only="campaign").parse_args(
         ["campaign", "paper", "--executor", "dask", "--scheduler", "tcp://127.0.0.1:8786", "--dask-workers", "4",
@@ -96,9 +96,9 @@ def test_dask_localcluster_gives_the_local_table(tmp_path):
 def _check_history(runs, rows, out: Path):
     """The campaign's history append: one session, a row per cell keyed by firmware, condition, controller, seed."""
     from hil import __version__
-    from hil.harness.campaign import CampaignVerdict
-    from hil.harness.campaign.paper import append_history
-    from hil.harness.history import History
+    from hil.campaign import CampaignVerdict
+    from hil.campaign.paper import append_history
+    from hil.history import History
 
     cs = CampaignSettings(duration_s=DURATION_S, out=str(out), firmware_version="nightly-42")
     path = append_history(cs, runs, rows, CampaignVerdict.of(rows), out)

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.conditions import get_condition
-from hil.recording import read_recording
+from hil_shared.conditions import get_condition
+from hil_shared.recording import read_recording
 import hil
 
 HERE = Path(__file__).resolve().parent

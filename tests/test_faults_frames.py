@@ -13,10 +13,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hil.bus import BusConfig, BusEndpoint
-from hil.conditions import get_condition
-from hil.protocol.codec import default_protocol
-from hil.recording import read_recording
+from hil_shared.bus import BusConfig, BusEndpoint
+from hil_shared.conditions import get_condition
+from hil_shared.protocol.codec import default_protocol
+from hil_shared.recording import read_recording
 import hil
 from plant_emulator.link import PlantLink
 

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from dut_adapters.process import ProcessAdapter
-from hil.bus import BusConfig
+from hil_shared.bus import BusConfig
 
 
 def _socket_inodes(pid: int) -> set[str]:

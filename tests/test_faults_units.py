@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from hil.errors import ConfigError
-from hil.protocol.codec import default_protocol
-from hil.faults import parse_faults
+from hil_shared.errors import ConfigError
+from hil_shared.protocol.codec import default_protocol
+from hil_shared.faults import parse_faults
 from plant_emulator.injector import BusFaults, FaultInjector
 from plant_emulator.model.sensors import SensorReading
 

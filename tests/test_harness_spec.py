@@ -6,13 +6,13 @@ import math
 import pytest
 
 import hil
-from hil import settings
-from hil.conditions import get_condition
-from hil.documents import (DocumentError, DutReport, EmulatorSpec, RunResult, last_json_line, versions)
-from hil.errors import ConfigError
-from hil.harness.spec import DutChoice, RunRequest, request_from_kwargs, resolve
-from hil.run_settings import RunSettings
-from hil.rundir import RunDir, jsonable, read_json_bounded, write_json
+from hil_shared import settings
+from hil_shared.conditions import get_condition
+from hil_shared.documents import (DocumentError, DutReport, EmulatorSpec, RunResult, last_json_line, versions)
+from hil_shared.errors import ConfigError
+from hil.spec import DutChoice, RunRequest, request_from_kwargs, resolve
+from hil_shared.run_settings import RunSettings
+from hil_shared.rundir import RunDir, jsonable, read_json_bounded, write_json
 
 
 def _req(**kw):

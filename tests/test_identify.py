@@ -19,7 +19,7 @@ import pytest
 
 from dut_adapters.reference import identify as idf
 from dut_adapters.reference.nominal import load_nominal_params
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 from plant_emulator.model.params import load_plant_params
 
 

@@ -1,39 +1,38 @@
 """The architecture's import rules (docs/architecture.md), checked on the source.
 
-Three floors:
+The floors, bottom to top, as the tree shows them:
 
-1. ``hil`` without ``hil/harness`` (the kernel: protocol, bus, clocks, settings,
-   conditions, run-directory documents, recording) imports nothing of the
-   project outside ``hil`` and nothing of ``hil.harness``;
-2. ``plant_emulator`` and ``dut_adapters`` stand on the kernel only and never import
-   each other (the DUT knows only the protocol: that is what makes it swappable for
-   real firmware), nor the reports or the harness;
-3. ``hil/harness`` sits on top and is the only part of ``hil`` that imports the
-   other packages.  ``reports`` reads run directories through the kernel only.
+1. ``hil_shared`` (the shared floor: protocol, bus, settings, conditions, limits,
+   the fault format, the run-directory documents, the recording format) imports
+   nothing of the project above it;
+2. ``plant_emulator``, ``dut_adapters`` and ``reports`` stand on ``hil_shared`` only
+   and never import each other (the DUT knows only the protocol: that is what makes
+   it swappable for real firmware), nor ``hil``;
+3. ``hil`` (run supervision, verdicts, campaigns, CLI, pytest plugin) is the top
+   floor and the only package that imports the others.
 
-The package facade (``hil/__init__.py``, ``hil/__main__.py``) is the one door from
-the kernel's namespace to the top floor: it may reach ``hil.harness``, but only
-inside functions (lazily), so importing the kernel never loads the harness.
+No module imports itself back through a circle of imports, at any depth.
 """
 
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-UPPER = ("plant_emulator", "dut_adapters", "reports", "hil.harness")
+PACKAGES = ("hil_shared", "plant_emulator", "dut_adapters", "reports", "hil")
 
-FACADE = ("hil/__init__.py", "hil/__main__.py")
-
-#: package directory -> (forbidden import prefixes, sub-directories excluded from the check)
-RULES = {
-    "hil": (UPPER, ("hil/harness",)),
-    "plant_emulator": (("dut_adapters", "reports", "hil.harness"), ()),
-    "dut_adapters": (("plant_emulator", "reports", "hil.harness"), ()),
-    "reports": (("plant_emulator", "dut_adapters", "hil.harness"), ()),
+#: package -> the project packages it may import (besides itself)
+ALLOWED = {
+    "hil_shared": (),
+    "plant_emulator": ("hil_shared",),
+    "dut_adapters": ("hil_shared",),
+    "reports": ("hil_shared",),
+    "hil": ("hil_shared", "plant_emulator", "dut_adapters", "reports"),
 }
 
 
@@ -46,44 +45,114 @@ def _imports(path: Path, top_level_only: bool = False) -> set[str]:
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             names.add(node.module)
+            names.update(f"{node.module}.{alias.name}" for alias in node.names)
     return names
 
 
-def _sources(package: str, excluded: tuple[str, ...]) -> list[Path]:
+def _package_of(name: str) -> str | None:
+    top = name.split(".")[0]
+    return top if top in PACKAGES else None
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _all_modules() -> dict[str, Path]:
+    return {_module_name(f): f for pkg in PACKAGES for f in sorted((ROOT / pkg).rglob("*.py"))}
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_package_imports_only_the_floors_below_it(package):
     files = sorted((ROOT / package).rglob("*.py"))
-    return [f for f in files if not any(f.relative_to(ROOT).as_posix().startswith(e + "/") for e in excluded)]
-
-
-@pytest.mark.parametrize("package", sorted(RULES))
-def test_package_does_not_import_forbidden_floors(package):
-    forbidden, excluded = RULES[package]
-    files = _sources(package, excluded)
     assert files, f"no sources under {package}"
-    offences = []
-    for f in files:
-        rel = f.relative_to(ROOT).as_posix()
-        if rel in FACADE:  # the facade may import the harness lazily, never the other packages
-            names = _imports(f, top_level_only=True) | {n for n in _imports(f) if not n.startswith("hil.harness")}
-        else:
-            names = _imports(f)
-        offences += [f"{rel} imports {name}" for name in names
-                     if any(name == bad or name.startswith(bad + ".") for bad in forbidden)]
+    allowed = set(ALLOWED[package]) | {package}
+    offences = sorted({f"{f.relative_to(ROOT).as_posix()} imports {name}" for f in files for name in _imports(f)
+                       if _package_of(name) and _package_of(name) not in allowed})
     assert offences == []
 
 
-def test_the_facade_reaches_the_harness_only_lazily():
-    import subprocess
-    import sys
+def _top_level_graph() -> dict[str, set[str]]:
+    """Module -> the project modules it imports when it is imported (module-level imports only)."""
+    modules = _all_modules()
+    graph = {}
+    for name, path in modules.items():
+        targets = set()
+        for imported in _imports(path, top_level_only=True):
+            # "from a.b import c" names a.b and a.b.c: keep whichever is a module
+            if imported in modules and imported != name:
+                targets.add(imported)
+        graph[name] = targets
+    return graph
 
-    code = "import sys, hil; import hil.bus, hil.run_settings; print(sorted(m for m in sys.modules if m.startswith(('hil.harness', 'plant_emulator', 'dut_adapters', 'reports'))))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]"
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10_000))
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def _without_packages(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """Drop a package's arrows to its own sub-modules (an ``__init__`` re-exporting is not a circle)."""
+    return {v: {w for w in ws if not w.startswith(v + ".")} for v, ws in graph.items()}
+
+
+def test_no_circle_of_module_level_imports():
+    assert _cycles(_without_packages(_top_level_graph())) == []
+
+
+def test_the_cycle_finder_finds_a_circle():
+    graph = {"a.x": {"a.y"}, "a.y": {"a.z"}, "a.z": {"a.x"}, "a.w": {"a.x"}}
+    assert _cycles(graph) == [["a.x", "a.y", "a.z"]]
 
 
 def test_the_rule_catches_an_upward_import(tmp_path):
-    """The checker itself: a kernel-floor file importing the plant is an offence."""
+    """The checker itself: a shared-floor file importing the plant or the top floor is an offence."""
     bad = tmp_path / "bad.py"
-    bad.write_text("from plant_emulator.model.plant import Plant\nimport hil.harness.cli\n")
+    bad.write_text("from plant_emulator.model.plant import Plant\nimport hil.cli\n")
     names = _imports(bad)
-    assert {"plant_emulator.model.plant", "hil.harness.cli"} <= names
-    assert any(n.startswith("plant_emulator") for n in names)
+    assert {"plant_emulator.model.plant", "hil.cli"} <= names
+    assert {_package_of(n) for n in names} - set(ALLOWED["hil_shared"]) == {"plant_emulator", "hil"}
+
+
+def test_the_emulator_and_dut_sides_load_no_top_floor():
+    """Importing the shared floor, the plant and the DUT runtime loads nothing of ``hil`` or ``reports``."""
+    code = ("import sys; import hil_shared.bus, hil_shared.run_settings, plant_emulator.session, "
+            "dut_adapters.runtime; print(sorted({m.split('.')[0] for m in sys.modules} & {'hil', 'reports'}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    assert out.strip() == "[]"

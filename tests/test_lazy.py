@@ -1,11 +1,11 @@
-"""hil.lazy: a module imported at first use (how a PID DUT starts without scipy.signal)."""
+"""hil_shared.lazy: a module imported at first use (how a PID DUT starts without scipy.signal)."""
 
 import subprocess
 import sys
 
 import pytest
 
-from hil.lazy import lazy_module
+from hil_shared.lazy import lazy_module
 
 
 def _python(code: str) -> None:
@@ -15,7 +15,7 @@ def _python(code: str) -> None:
 
 def test_lazy_module_runs_the_import_only_at_first_attribute_access():
     _python("import sys, types\n"
-            "from hil.lazy import lazy_module\n"
+            "from hil_shared.lazy import lazy_module\n"
             "m = lazy_module('colorsys')\n"
             "assert 'colorsys' in sys.modules and type(m) is not types.ModuleType, 'executed too early'\n"
             "assert m.rgb_to_hsv(1.0, 0.0, 0.0) == (0.0, 1.0, 1.0)\n"

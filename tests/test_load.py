@@ -36,10 +36,10 @@ import numpy as np
 import pytest
 
 import hil
-from hil.harness.campaign import CellSpec, run_cells
-from hil.harness.campaign.engine import default_jobs
-from hil.harness.spec import request_from_kwargs
-from hil.recording import read_recording
+from hil.campaign import CellSpec, run_cells
+from hil.campaign.engine import default_jobs
+from hil.spec import request_from_kwargs
+from hil_shared.recording import read_recording
 
 HOGS = 4
 DURATION_S = 1.5

@@ -116,7 +116,7 @@ def test_the_copy_test_catches_a_copy():
 
 
 def test_nominal_sources_never_point_at_the_plant_file():
-    from hil.config import read_toml_flat
+    from hil_shared.config import read_toml_flat
 
     from dut_adapters.reference.nominal import DEFAULT_PATH
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA_FILES = ("hil/protocol/pcds.dbc", "hil/conditions.toml", "hil/harness/campaign/paper.toml",
+DATA_FILES = ("hil_shared/protocol/pcds.dbc", "hil_shared/conditions.toml", "hil/campaign/paper.toml",
               "plant_emulator/model/default_params.toml", "dut_adapters/reference/nominal_params.toml",
               "dut_adapters/c/kit/hil_dut.h", "dut_adapters/c/kit/hil_dut.c", "dut_adapters/c/kit/hil_bus.c",
               "dut_adapters/c/examples/pid_firmware.c")
@@ -38,7 +38,7 @@ def test_the_wheel_carries_every_data_file_and_the_entry_points(wheel):
         assert f in names, f"{f} missing from {wheel.name}"
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry).decode()
-    assert "hil = hil.harness.cli:main" in text and "hil = hil.harness.pytest_plugin" in text
+    assert "hil = hil.cli:main" in text and "hil = hil.pytest_plugin" in text
     assert not any(n.startswith(("tests/", "test_campaigns/", "benchmarks/")) for n in names)
 
 
@@ -46,9 +46,9 @@ def test_an_installed_wheel_finds_its_data_outside_the_checkout(wheel, tmp_path)
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
                    check=True, timeout=600)
-    code = ("import hil, sys; from hil.harness.campaign import load_campaign_data; "
-            "from hil.conditions import builtin_conditions; from plant_emulator.model.params import load_plant_params; "
-            "from dut_adapters.reference.nominal import load_nominal_params; from hil.protocol.codec import Protocol; "
+    code = ("import hil, sys; from hil.campaign import load_campaign_data; "
+            "from hil_shared.conditions import builtin_conditions; from plant_emulator.model.params import load_plant_params; "
+            "from dut_adapters.reference.nominal import load_nominal_params; from hil_shared.protocol.codec import Protocol; "
             "d = load_campaign_data(); assert str(d.path).startswith(sys.argv[1]), d.path; "
             "assert len(d.cells) >= 10 and len(builtin_conditions()) >= 6; load_plant_params(); load_nominal_params(); "
             "Protocol(); print('ok', hil.__file__)")

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 from plant_emulator.model import equations as m
 from plant_emulator.model.params import load_plant_params
 from plant_emulator.model.plant import TRUTH_NAMES, Plant

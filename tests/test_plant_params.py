@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from hil.config import read_toml_flat
-from hil.errors import ConfigError
+from hil_shared.config import read_toml_flat
+from hil_shared.errors import ConfigError
 from plant_emulator.model.params import DEFAULT_PARAMS_PATH, PLANT_SCHEMA, load_plant_params, parameter_table_markdown
 
 

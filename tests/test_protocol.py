@@ -8,8 +8,8 @@ import can
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from hil.errors import ProtocolError
-from hil.protocol import COUNTER_MODULO, CounterMonitor, FrameStats, Protocol, crc8_sae_j1850, frame_crc
+from hil_shared.errors import ProtocolError
+from hil_shared.protocol import COUNTER_MODULO, CounterMonitor, FrameStats, Protocol, crc8_sae_j1850, frame_crc
 
 PROTO = Protocol()
 

@@ -9,14 +9,14 @@ import xml.etree.ElementTree as ET
 import numpy  # noqa: F401
 import rerun  # noqa: F401
 
-import hil.recording  # noqa: F401
+import hil_shared.recording  # noqa: F401
 import reports.rerun_view  # noqa: F401
 
 pytest_plugins = ["pytester"]
 
 INNER = '''
 import pytest
-from hil.recording import RunRecorder
+from plant_emulator.recording import RunRecorder
 
 
 def _fake_run(run_dir):
@@ -74,9 +74,9 @@ def test_failing_test_gets_rrd_section_and_junit_property(pytester):
 
 
 INNER_WITH_RESULTS = '''
-from hil.documents import ForceError, Measurement, RunResult
-from hil.recording import RunRecorder
-from hil.rundir import RunDir
+from hil_shared.documents import ForceError, Measurement, RunResult
+from plant_emulator.recording import RunRecorder
+from hil_shared.rundir import RunDir
 
 
 def _run(run_dir, error_N):
@@ -129,7 +129,7 @@ def test_junit_has_metrics_and_relative_artifact_paths_and_a_failing_runs_report
     assert not (out / "judged-pass" / "report").exists()  # reports only for failing tests
     assert "report:  " + str(out / "judged-fail" / "report" / "index.html") in result.stdout.str()
     # the session's runs went to the history store
-    from hil.harness.history import History
+    from hil.history import History
 
     with History(history) as h:
         points = h.points()
@@ -142,15 +142,15 @@ def test_default_output_is_hil_runs_in_the_rootdir(pytester):
     pytester.makepyfile(test_inner=INNER_WITH_RESULTS)
     result = pytester.runpytest("-p", "no:cacheprovider", "-k", "passes")
     result.assert_outcomes(passed=1)
-    from hil.rundir import RunDir
+    from hil_shared.rundir import RunDir
 
     assert RunDir(pytester.path / "hil-runs" / "judged-pass").result.is_file()
 
 
 def test_plugin_executor_choices_are_the_declared_ones():
-    from hil import settings
-    from hil.harness.campaign.executors import ExecutorSettings
-    from hil.harness.pytest_plugin import EXECUTOR_CHOICES
+    from hil_shared import settings
+    from hil.campaign.executors import ExecutorSettings
+    from hil.pytest_plugin import EXECUTOR_CHOICES
 
     [decl] = [s for s in settings.settings_of(ExecutorSettings) if s.name == "executor"]
     assert EXECUTOR_CHOICES == decl.key.choices
@@ -188,7 +188,7 @@ def test_hil_run_fixture_reports_a_missing_runner_clearly(pytester):
 import sys
 
 def test_uses_runner(hil_run, monkeypatch):
-    monkeypatch.setitem(sys.modules, "hil.harness.run", None)  # runner not importable
+    monkeypatch.setitem(sys.modules, "hil.runner", None)  # runner not importable
     hil_run("table1-1", dut="pid")
 ''')
     result = pytester.runpytest("-p", "no:cacheprovider")

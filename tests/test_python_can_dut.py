@@ -21,8 +21,8 @@ import can
 sys.path.insert(0, str(Path(__file__).parent))
 from c_kit_support import hil_run, passed  # noqa: E402
 
-from hil.bus import BusConfig, BusEndpoint, unique_multicast_group, unique_port  # noqa: E402
-from hil.protocol.codec import Protocol  # noqa: E402
+from hil_shared.bus import BusConfig, BusEndpoint, unique_multicast_group, unique_port  # noqa: E402
+from hil_shared.protocol.codec import Protocol  # noqa: E402
 
 HERE = Path(__file__).parent
 PYTHON_CAN_VARS = ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG")

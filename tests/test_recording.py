@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.errors import HilError, RecordingError
-from hil.recording import TOPICS, RunRecorder, read_recording
+from hil_shared.errors import HilError, RecordingError
+from hil_shared.recording import TOPICS, read_recording
+from plant_emulator.recording import RunRecorder
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
@@ -271,7 +272,7 @@ def test_lockstep_backpressure_bounds_the_backlog(tmp_path):
 
 def test_frame_signals_from_the_dbc_are_decoded_by_the_writer(tmp_path):
     """frame_signals='dbc': the caller's signals are ignored; the writer decodes the raw bytes (ok frames only)."""
-    from hil.protocol.codec import default_protocol
+    from hil_shared.protocol.codec import default_protocol
 
     proto = default_protocol()
     good = proto.encode("ForceSetpoint", {"ForceRef": 123.45, "Step": 7}, 3)
@@ -379,7 +380,7 @@ def test_lockstep_run_chunks_are_compressed(lockstep_run):
 
 def test_lockstep_run_plotted_signals_are_one_message_per_step(lockstep_run):
     """What a person plots (force ref and force, pressures, x_L, commands, sensor voltages) is a 1 kHz series."""
-    from hil.recording.topics import parse_ros1_schema
+    from hil_shared.recording.topics import parse_ros1_schema
 
     summary, msgs = _mcap_messages(lockstep_run / "recording.mcap")
     channels = {c.topic: c for c in summary.channels.values()}

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 import hil
-from hil.harness.cli import main
-from hil.rundir import RunDir, write_json
+from hil.cli import main
+from hil_shared.rundir import RunDir, write_json
 
 DURATION_S = 2.0
 LIMIT = "max_force_error_N<=700"

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.recording import RunRecorder
+from plant_emulator.recording import RunRecorder
 from reports import build_report, markdown_summary
 
 TRUTH = ("force_N", "p1_Pa", "p2_Pa", "x_p_m", "x_L_m")

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.errors import RecordingError
-from hil.recording import RunRecorder
+from hil_shared.errors import RecordingError
+from plant_emulator.recording import RunRecorder
 from reports.rerun_view import make_rrd, pick_truth_columns, view
 
 RERUN = str(Path(sys.executable).with_name("rerun"))

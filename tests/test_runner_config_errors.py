@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from hil.harness.cli import main
+from hil.cli import main
 
 CONDITION_WITH_BAD_FAULT = """
 [short]
@@ -75,7 +75,7 @@ def test_bad_fault_spec_names_file_index_key_and_what_is_allowed(tmp_path, capsy
 
 def test_values_are_never_evaluated_and_the_real_command_exits_2(tmp_path):
     marker = tmp_path / "pwned"
-    p = subprocess.run([sys.executable, "-m", "hil.harness.cli", "run", "--condition", "table1-1",
+    p = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--condition", "table1-1",
                         "--controller", "pid", "--out", str(tmp_path / "runs"), "--plant-set",
                         f"fluid.beta_e=__import__('pathlib').Path({str(marker)!r}).touch()"],
                        capture_output=True, text=True, timeout=120)

@@ -11,17 +11,17 @@ import pytest
 from dut_adapters.doubles import DoubleOptions
 from dut_adapters.reference.options import ReferenceOptions
 from dut_adapters.runtime.options import RuntimeOptions
-from hil import settings
-from hil.bus import BusConfig
-from hil.errors import ConfigError
-from hil.harness.campaign.executors import ExecutorSettings
-from hil.harness.campaign.paper import CampaignSettings
-from hil.harness.cli.diff import DiffSettings
-from hil.harness.cli.report import ReportSettings
-from hil.harness.history import TrendsSettings
-from hil.harness.settings_doc import BEGIN, END, tables
-from hil.harness.spec import DutChoice
-from hil.run_settings import RunSettings
+from hil_shared import settings
+from hil_shared.bus import BusConfig
+from hil_shared.errors import ConfigError
+from hil.campaign.executors import ExecutorSettings
+from hil.campaign.paper import CampaignSettings
+from hil.cli.diff import DiffSettings
+from hil.cli.report import ReportSettings
+from hil.history import TrendsSettings
+from hil.settings_doc import BEGIN, END, tables
+from hil.spec import DutChoice
+from hil_shared.run_settings import RunSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = (RunSettings, BusConfig, DutChoice, ReferenceOptions, RuntimeOptions, CampaignSettings, DoubleOptions,
@@ -89,7 +89,7 @@ def _declared_flags(*classes) -> set[str]:
     ("report", (ReportSettings,)),
 ])
 def test_every_flag_of_a_command_comes_from_a_declaration(command, classes):
-    from hil.harness.cli import build_parser
+    from hil.cli import build_parser
 
     parser = build_parser(only=command)
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[command]
@@ -136,7 +136,7 @@ def test_bad_values_name_the_setting_and_the_allowed_range():
 def test_the_settings_page_equals_the_declarations():
     text = (ROOT / "docs" / "settings.md").read_text()
     block = text.split(BEGIN, 1)[1].split(END, 1)[0].strip()
-    assert block == tables().strip(), "docs/settings.md is stale: regenerate it with hil.harness.settings_doc"
+    assert block == tables().strip(), "docs/settings.md is stale: regenerate it with hil.settings_doc"
 
 
 def test_no_module_but_the_run_directory_module_spells_its_file_names():
@@ -144,9 +144,9 @@ def test_no_module_but_the_run_directory_module_spells_its_file_names():
              "recording.rrd", "dut.stdout", "dut.stderr", "emulator.stdout", "emulator.stderr")
     pattern = re.compile("|".join(re.escape(f'"{n}"') + "|" + re.escape(f"'{n}'") for n in names))
     offenders = []
-    for pkg in ("hil", "plant_emulator", "dut_adapters", "reports"):
+    for pkg in ("hil", "hil_shared", "plant_emulator", "dut_adapters", "reports"):
         for f in (ROOT / pkg).rglob("*.py"):
-            if f.name == "rundir.py" and f.parent.name == "hil":
+            if f.name == "rundir.py" and f.parent.name == "hil_shared":
                 continue
             for i, line in enumerate(f.read_text().splitlines(), 1):
                 if pattern.search(line):

@@ -38,9 +38,9 @@ from dut_adapters.sharedlib import (  # noqa: E402
     load_firmware,
     sharedlib_argv,
 )
-from hil.bus import BusConfig  # noqa: E402
-from hil.errors import ConfigError, DutError  # noqa: E402
-from hil.protocol.codec import DEFAULT_DBC, Protocol  # noqa: E402
+from hil_shared.bus import BusConfig  # noqa: E402
+from hil_shared.errors import ConfigError, DutError  # noqa: E402
+from hil_shared.protocol.codec import DEFAULT_DBC, Protocol  # noqa: E402
 
 PROTO = Protocol()
 
@@ -217,7 +217,7 @@ def test_sharedlib_pid_matches_the_python_reference_pid_on_table1_1_lockstep(kit
 
 
 def test_hil_run_takes_a_firmware_library_directly(kit, tmp_path):
-    from hil.harness.cli import main
+    from hil.cli import main
 
     out = tmp_path / "runs"
     code = main(["run", "--condition", "table1-1", "--duration", "1.5", "--dut-lib", str(kit.shared_library),

@@ -19,9 +19,9 @@ from pathlib import Path
 import pytest
 
 import hil
-from hil.harness import processes
-from hil.process import ENV_TOKEN, ManagedProcess
-from hil.recording import read_recording
+from hil import processes
+from hil_shared.process import ENV_TOKEN, ManagedProcess
+from hil_shared.recording import read_recording
 
 HERE = Path(__file__).resolve().parent
 PY = sys.executable
@@ -115,7 +115,7 @@ def test_stop_kills_what_a_program_left_running_after_it_exited(tmp_path, setsid
 
 
 def test_an_exec_failure_is_an_error_at_start_naming_the_program(tmp_path):
-    from hil.errors import HilError
+    from hil_shared.errors import HilError
 
     script = tmp_path / "fw.sh"
     script.write_text("#!/no/such/interpreter\n")
@@ -156,7 +156,7 @@ def test_a_dut_that_leaves_a_daemon_behind_has_it_stopped_after_the_run(tmp_path
 # -- signals to hil run itself ----------------------------------------------------------------------------------
 
 def _start_hil_run(tmp_path, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([PY, "-m", "hil.harness.cli", "run", "--condition", "table1-1", "--out",
+    return subprocess.Popen([PY, "-m", "hil.cli", "run", "--condition", "table1-1", "--out",
                              str(tmp_path / "runs"), "-q", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 

@@ -13,9 +13,9 @@ import random
 
 import pytest
 
-from hil.errors import ConfigError
-from hil.harness.cli import main
-from hil.harness.history import CellRecord, History, TrendsSettings, find_regressions
+from hil_shared.errors import ConfigError
+from hil.cli import main
+from hil.history import CellRecord, History, TrendsSettings, find_regressions
 
 CONDITIONS = ("table1-1", "table2-1")
 CONTROLLERS = ("pid", "pt", "vl")

@@ -9,7 +9,7 @@ import argparse
 import json
 import sys
 
-from hil.errors import HilError
+from hil_shared.errors import HilError
 
 
 def _key_value(text: str) -> tuple[str, float]:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from hil.errors import ConfigError, HilError
+from hil_shared.errors import ConfigError, HilError
 
 from . import generate
 
@@ -121,7 +121,7 @@ def build(out_dir: str | Path, *, firmware: Sequence[str | Path] = (EXAMPLE_PID,
     ``lib<name>.so`` from the firmware sources alone.  ``nominal``/``nominal_set`` choose the
     parameters written into ``reference_params.h``; ``dbc`` the protocol (default: the packaged one).
     """
-    from hil.protocol.codec import DEFAULT_DBC
+    from hil_shared.protocol.codec import DEFAULT_DBC
 
     sources = [Path(s).resolve() for s in firmware]
     if not sources:

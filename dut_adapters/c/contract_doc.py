@@ -20,7 +20,7 @@ import math
 from pathlib import Path
 from typing import Callable
 
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
 DUT_DOC = ROOT / "docs" / "dut.md"
@@ -45,10 +45,10 @@ def environment() -> str:
     """The variables a DUT process is started with (ProcessAdapter.environment), with their declarations."""
     from dut_adapters.process import ProcessAdapter
     from dut_adapters.runtime.options import RuntimeOptions
-    from hil import settings
-    from hil.bus import PYTHON_CAN_ENV_CHANNEL, PYTHON_CAN_ENV_CONFIG, PYTHON_CAN_ENV_INTERFACE, BusConfig
-    from hil.rundir import ENV_RUN_DIR
-    from hil.run_settings import RunSettings
+    from hil_shared import settings
+    from hil_shared.bus import PYTHON_CAN_ENV_CHANNEL, PYTHON_CAN_ENV_CONFIG, PYTHON_CAN_ENV_INTERFACE, BusConfig
+    from hil_shared.rundir import ENV_RUN_DIR
+    from hil_shared.run_settings import RunSettings
 
     bus = BusConfig(channel=EXAMPLE_GROUP, port=EXAMPLE_PORT, options={})
     env = ProcessAdapter(["firmware"]).environment(bus, Path(EXAMPLE_RUN_DIR))
@@ -65,7 +65,7 @@ def environment() -> str:
     rows = ["| variable | meaning | example |", "|---|---|---|"]
     for var, value in env.items():
         if var == "HIL_DBC":
-            value = ".../site-packages/hil/protocol/pcds.dbc"
+            value = ".../site-packages/hil_shared/protocol/pcds.dbc"
         rows.append(f"| `{var}` | {meaning.get(var, '')} | `{value}` |")
     options = next(s for s in settings.settings_of(BusConfig) if s.name == "options")
     rows.append(f"| `{options.env}` | {options.key.description} (only when some are set) | `{{\"fd\": false}}` |")
@@ -73,13 +73,13 @@ def environment() -> str:
 
 
 def frames() -> str:
-    from hil.protocol.doc import frames_by_sender
+    from hil_shared.protocol.doc import frames_by_sender
 
     return frames_by_sender()
 
 
 def datagram() -> str:
-    from hil.protocol.doc import datagram_anatomy
+    from hil_shared.protocol.doc import datagram_anatomy
 
     return datagram_anatomy()
 
@@ -92,7 +92,7 @@ def scales() -> str:
     """Every wire signal's scale and the reference DUT's calibration of it (nominal_params.toml), and the force."""
     from dut_adapters.reference.calibration import RPM_TO_RAD_S
     from dut_adapters.reference.nominal import load_nominal_params
-    from hil.protocol.codec import Protocol
+    from hil_shared.protocol.codec import Protocol
 
     v = load_nominal_params(environ={}).values
     proto = Protocol()
@@ -148,8 +148,8 @@ def scales() -> str:
 
 def timeouts() -> str:
     """The plant's and the runner's time limits a DUT lives with (RunSettings)."""
-    from hil import settings
-    from hil.run_settings import RunSettings
+    from hil_shared import settings
+    from hil_shared.run_settings import RunSettings
 
     names = ("startup_timeout_s", "lockstep_timeout_s", "command_timeout_periods", "heartbeat_timeout_s",
              "dut_exit_grace_s", "stop_timeout_s")
@@ -164,7 +164,7 @@ def timeouts() -> str:
 
 def runtime_options() -> str:
     from dut_adapters.runtime.options import RuntimeOptions
-    from hil import settings
+    from hil_shared import settings
 
     return settings.markdown_table(RuntimeOptions)
 

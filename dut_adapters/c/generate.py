@@ -6,7 +6,7 @@ Nothing here is hand-copied into C.  At build time (:mod:`.build`) this module w
 * ``hil_protocol.h`` -- what the DBC says beyond cantools' output: each message's E2E data id
   (``E2EDataId`` attribute), the runtime's receive/transmit message order, the value-table
   names (heartbeat states, fault codes, plant states and reasons) for the report, the step
-  and StepEcho moduli, the :class:`~hil.protocol.e2e.FrameStats` fields, and a hash of the DBC
+  and StepEcho moduli, the :class:`~hil_shared.protocol.e2e.FrameStats` fields, and a hash of the DBC
   so that a DUT can warn when the run's DBC is not the one it was built from;
 * ``hil_options.h`` -- the DUT runtime's options (:class:`~dut_adapters.runtime.options.RuntimeOptions`:
   flag, type, default, range, unit, environment variable, help), its exit codes, the report's
@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 from typing import Any, Mapping
 
-from hil.errors import ConfigError, HilError
+from hil_shared.errors import ConfigError, HilError
 
 #: the runtime options the C kit implements (hil_dut.c); a new RuntimeOptions field fails the build
 #: until the kit implements it, so the two runtimes cannot drift apart silently
@@ -85,8 +85,8 @@ def protocol_header(dbc: Path) -> str:
     from cantools.database.can.c_source import camel_to_snake_case
 
     from dut_adapters.runtime.node import RX_MESSAGES, TX_MESSAGES
-    from hil.protocol.codec import Protocol
-    from hil.protocol.e2e import COUNTER_MODULO, FrameStats
+    from hil_shared.protocol.codec import Protocol
+    from hil_shared.protocol.e2e import COUNTER_MODULO, FrameStats
 
     proto = Protocol(dbc)
     order = list(RX_MESSAGES) + list(TX_MESSAGES)
@@ -111,7 +111,7 @@ def protocol_header(dbc: Path) -> str:
     for name in order:
         msg = proto.message(name)
         attr = msg.dbc.attributes.get("E2EDataId") if msg.dbc else None
-        data_id = int(attr.value) if attr is not None else msg.frame_id  # as hil.protocol.codec reads it
+        data_id = int(attr.value) if attr is not None else msg.frame_id  # as hil_shared.protocol.codec reads it
         lines.append(f"    {{{_c_string(name)}, 0x{msg.frame_id:03X}u, {msg.length}u, {data_id}u}},")
     lines += ["};", ""]
     for msg in proto.db.messages:
@@ -126,7 +126,7 @@ def protocol_header(dbc: Path) -> str:
             for value, label in sorted(sig.choices.items()):
                 lines.append(f"    case {int(value)}u: return {_c_string(str(label))};")
             lines += ["    default: return 0;", "    }", "}", ""]
-    lines.append("/* hil.protocol.e2e.FrameStats, field by field: X(name) */")
+    lines.append("/* hil_shared.protocol.e2e.FrameStats, field by field: X(name) */")
     lines.append("#define HIL_FRAME_STATS_FIELDS(X) " + " ".join(f"X({f.name})" for f in dataclasses.fields(FrameStats)))
     lines += ["", "#endif /* HIL_PROTOCOL_H */", ""]
     return "\n".join(lines)
@@ -147,9 +147,9 @@ def _option_kind(s) -> str:
 def options_header() -> str:
     """The runtime options as a C struct plus a declaration table, from RuntimeOptions."""
     from dut_adapters.runtime.options import RuntimeOptions
-    from hil import settings
-    from hil.bus import BusConfig
-    from hil.rundir import ENV_RUN_DIR
+    from hil_shared import settings
+    from hil_shared.bus import BusConfig
+    from hil_shared.rundir import ENV_RUN_DIR
 
     decls = settings.settings_of(RuntimeOptions)
     names = [s.name for s in decls]
@@ -199,7 +199,7 @@ def options_header() -> str:
             f"{_c_string(k.unit)}, {_c_string(s.env) if s.env else 'NULL'}, {_c_string(k.description)}}},")
     lines += ["};", ""]
     from dut_adapters.runtime import loop
-    from hil.documents import DUT_REPORT_FORMAT
+    from hil_shared.documents import DUT_REPORT_FORMAT
 
     lines.append(f"#define HIL_DUT_REPORT_FORMAT {_c_string(DUT_REPORT_FORMAT)}")
     for name in ("EXIT_OK", "EXIT_CONFIG", "EXIT_PLANT_SILENT", "EXIT_INTERNAL"):
@@ -209,7 +209,7 @@ def options_header() -> str:
     for s in settings.settings_of(BusConfig):
         if s.env:
             env[f"HIL_ENV_CAN_{s.name.upper()}"] = s.env
-    from hil import bus
+    from hil_shared import bus
 
     for name in ("INTERFACE", "CHANNEL", "CONFIG"):  # python-can's own variables, exported beside HIL_CAN_*
         env[f"HIL_ENV_PYTHON_CAN_{name}"] = getattr(bus, f"PYTHON_CAN_ENV_{name}")
@@ -232,7 +232,7 @@ def reference_header(nominal: str | Path | None = None, overrides: Mapping[str, 
     """Every nominal parameter and the reference options' defaults, as C macros (SI units)."""
     from dut_adapters.reference.nominal import KEYS, load_nominal_params
     from dut_adapters.reference.options import ReferenceOptions
-    from hil import settings
+    from hil_shared import settings
 
     params = load_nominal_params(nominal, dict(overrides) if overrides else None, environ={})
     units = {k.name: k.unit for k in KEYS}

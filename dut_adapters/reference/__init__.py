@@ -23,7 +23,7 @@ def reference_argv(options=None, runtime_options=None) -> list[str]:
     ``options``: a :class:`~.options.ReferenceOptions`; ``runtime_options``: a
     :class:`dut_adapters.runtime.RuntimeOptions` (only its non-default values are passed).
     """
-    from hil import settings
+    from hil_shared import settings
 
     from .options import ReferenceOptions
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 
 from dut_adapters.runtime.loop import main as runtime_main
-from hil import settings
+from hil_shared import settings
 
 from .options import ReferenceOptions
 

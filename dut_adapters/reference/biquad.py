@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 
 def butter2_lowpass(cutoff_Hz: float, sample_rate_Hz: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 

@@ -47,8 +47,8 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from hil.errors import ConfigError, HilError
-from hil.rundir import RECORDING
+from hil_shared.errors import ConfigError, HilError
+from hil_shared.rundir import RECORDING
 
 #: Keys this identification sets in the nominal file.
 IDENTIFIED_KEYS = ("motor.J", "motor.B_m", "motor.T_c")
@@ -197,7 +197,7 @@ def nominal_updates(fit: RotorFit, nominal, what: str) -> dict[str, dict]:
 # ------------------------------------------------------------------ recordings
 def signals_from_recording(path: str | Path, nominal) -> RotorSignals:
     """The identification's signals from one ``recording.mcap`` (sensor voltages and commands only)."""
-    from hil.recording import read_recording
+    from hil_shared.recording import read_recording
 
     from .calibration import Calibration
 

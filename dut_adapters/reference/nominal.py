@@ -1,7 +1,7 @@
 """The reference DUT's own nominal parameters: what the firmware believes about the plant.
 
 Loaded from ``nominal_params.toml`` beside this module (or another file) and
-validated with :mod:`hil.config`.  Values may be plain numbers or
+validated with :mod:`hil_shared.config`.  Values may be plain numbers or
 ``{value, unit, source}`` tables; a stated unit must equal the declared one.
 
 This module never imports ``plant_emulator``: the DUT knows only the protocol
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from hil.config import Key, Schema
-from hil.errors import ConfigError
+from hil_shared.config import Key, Schema
+from hil_shared.errors import ConfigError
 from dut_adapters.reference.control.linear_models import LinearParams
 
 DEFAULT_PATH = Path(__file__).with_name("nominal_params.toml")

@@ -1,4 +1,4 @@
-"""The reference firmware's options, declared once (:mod:`hil.settings`).
+"""The reference firmware's options, declared once (:mod:`hil_shared.settings`).
 
 ``hil run --controller pid --nominal FILE --nominal-set KEY=VALUE`` takes the same
 declarations (the harness adds these flags from this class).
@@ -9,8 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from hil import settings
-from hil.settings import setting
+from hil_shared import settings
+from hil_shared.settings import setting
 
 from .control import CONTROLLERS
 

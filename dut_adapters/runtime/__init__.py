@@ -5,7 +5,7 @@ Every DUT has two parts:
 * the **runtime** (this package): speaks the contract of ``docs/dut.md`` -- opens the
   bus from the ``HIL_*`` environment, sends the heartbeat, follows the plant's
   status, unwraps step numbers, counts every frame by message and counter
-  (:class:`~hil.protocol.e2e.FrameStats`), watches for missing, stale, corrupt
+  (:class:`~hil_shared.protocol.e2e.FrameStats`), watches for missing, stale, corrupt
   and out-of-range inputs (:mod:`.watchdog`), answers each ``ForceSetpoint`` with
   one ``DutCommand`` (``StepEcho``), and writes the report at exit;
 * the **firmware** (:class:`~.firmware.Firmware`): the control algorithm under

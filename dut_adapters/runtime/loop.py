@@ -25,11 +25,11 @@ from typing import Any, Callable, Sequence
 from dut_adapters.runtime.firmware import Firmware
 from dut_adapters.runtime.node import DutNode
 from dut_adapters.runtime.options import RuntimeOptions
-from hil import settings
-from hil.bus import ENV_CHANNEL, BusConfig, BusEndpoint
-from hil.errors import ConfigError, HilError
-from hil.protocol.codec import Protocol
-from hil.rundir import ENV_DUT_REPORT
+from hil_shared import settings
+from hil_shared.bus import ENV_CHANNEL, BusConfig, BusEndpoint
+from hil_shared.errors import ConfigError, HilError
+from hil_shared.protocol.codec import Protocol
+from hil_shared.rundir import ENV_DUT_REPORT
 
 EXIT_OK, EXIT_CONFIG, EXIT_PLANT_SILENT, EXIT_INTERNAL = 0, 2, 3, 4
 
@@ -134,8 +134,8 @@ class DutProcess:
 
 
 def write_report(report: dict, path: str | None) -> None:
-    """The report as one JSON line: to ``path`` (atomically, :func:`hil.rundir.write_json`) or stdout."""
-    from hil.rundir import jsonable, write_json
+    """The report as one JSON line: to ``path`` (atomically, :func:`hil_shared.rundir.write_json`) or stdout."""
+    from hil_shared.rundir import jsonable, write_json
 
     if path:
         write_json(path, report, indent=None)
@@ -172,7 +172,7 @@ def main(prog: str, description: str, add_firmware_arguments: Callable[[argparse
         process = DutProcess(firmware, options, bus, node_factory=factory)
     except HilError as err:  # ConfigError, ProtocolError
         print(f"{prog}: configuration error: {err}", file=sys.stderr)
-        from hil.documents import DUT_REPORT_FORMAT
+        from hil_shared.documents import DUT_REPORT_FORMAT
 
         write_report({"format": DUT_REPORT_FORMAT, "pid": os.getpid(), "exit_code": EXIT_CONFIG,
                       "exit_reason": "config_error", "error": str(err)}, report_path)

@@ -20,8 +20,8 @@ import can
 from dut_adapters.runtime.firmware import Firmware, WireInputs
 from dut_adapters.runtime.options import RuntimeOptions
 from dut_adapters.runtime.watchdog import Watchdog
-from hil.protocol.codec import Protocol
-from hil.protocol.e2e import CounterMonitor, FrameStats
+from hil_shared.protocol.codec import Protocol
+from hil_shared.protocol.e2e import CounterMonitor, FrameStats
 
 RX_MESSAGES = ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus")
 TX_MESSAGES = ("DutCommand", "DutHeartbeat")
@@ -257,8 +257,8 @@ class DutNode:
     # -- report ---------------------------------------------------------
     def report(self, exit_code: int, extra: dict[str, Any] | None = None) -> dict:
         """The DUT report document's content (``docs/dut.md`` section 9)."""
-        from hil.documents import DUT_REPORT_FORMAT
-        from hil.metrics import latency_stats_us
+        from hil_shared.documents import DUT_REPORT_FORMAT
+        from hil_shared.metrics import latency_stats_us
 
         frames = FrameStats.total(list(self.stats.values()) + [self.other]).as_dict()
         frames["by_message"] = {name: st.as_dict() for name, st in self.stats.items()}

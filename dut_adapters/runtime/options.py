@@ -1,7 +1,7 @@
-"""The DUT runtime's options, declared once (:mod:`hil.settings`): flags of every runtime-based DUT.
+"""The DUT runtime's options, declared once (:mod:`hil_shared.settings`): flags of every runtime-based DUT.
 
 The control period and the bus come from the run (``HIL_PERIOD_S``, ``HIL_CAN_*``,
-declared by :class:`hil.run_settings.RunSettings` and borrowed here); the report
+declared by :class:`hil_shared.run_settings.RunSettings` and borrowed here); the report
 path from ``HIL_DUT_REPORT``.  The watchdog limits are the reference DUT's fault
 detection (``docs/dut.md`` section 8); 0 turns a check off.
 """
@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hil import settings
-from hil.protocol.codec import ENV_DBC
-from hil.rundir import ENV_DUT_REPORT
-from hil.run_settings import RunSettings
-from hil.settings import borrow, setting
+from hil_shared import settings
+from hil_shared.protocol.codec import ENV_DBC
+from hil_shared.rundir import ENV_DUT_REPORT
+from hil_shared.run_settings import RunSettings
+from hil_shared.settings import borrow, setting
 
 D = ("dut",)
 
@@ -57,7 +57,7 @@ class RuntimeOptions:
     def __post_init__(self) -> None:
         settings.check(self, "DUT runtime options")
         if self.sensor_check and not self.sensor_low_mV < self.sensor_high_mV:
-            from hil.errors import ConfigError
+            from hil_shared.errors import ConfigError
 
             raise ConfigError(f"DUT runtime options: sensor_low_mV = {self.sensor_low_mV} must be below "
                               f"sensor_high_mV = {self.sensor_high_mV}")

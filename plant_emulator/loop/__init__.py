@@ -32,8 +32,8 @@ from __future__ import annotations
 
 import time
 
-from hil.faults import FaultSchedule
-from hil.run_settings import RunSettings
+from hil_shared.faults import FaultSchedule
+from hil_shared.run_settings import RunSettings
 from plant_emulator.link import PlantLink
 
 from .lockstep import Lockstep
@@ -55,7 +55,7 @@ def run_loop(plant, link: PlantLink, condition, settings: RunSettings, log: Step
     """Play one run; returns how it ended (``log`` holds the per-step data).
 
     ``settings``: the run's (mode, period, timeouts, actuation delay).  ``faults``:
-    the validated schedule (:func:`hil.faults.parse_faults`).  ``stop_request``: set
+    the validated schedule (:func:`hil_shared.faults.parse_faults`).  ``stop_request``: set
     it (from a signal handler) to end the run with a safe stop, Reason operator_stop.
     ``progress``: print JSON progress lines on stdout.
     """

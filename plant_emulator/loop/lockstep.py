@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hil.clock import LockstepClock
+from plant_emulator.clock import LockstepClock
 
 from .records import Stop
 

@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 
-from hil.faults import FaultSchedule
-from hil.run_settings import RunSettings
+from hil_shared.faults import FaultSchedule
+from hil_shared.run_settings import RunSettings
 from plant_emulator.link import PlantLink
 
 from .records import PROGRESS_PERIOD_NS, STATUS_PERIOD_NS, Outcome, Stop, OperatorStop, StepLog, StopRequest

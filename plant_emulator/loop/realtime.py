@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hil.clock import PeriodicScheduler
+from plant_emulator.clock import PeriodicScheduler
 
 from .records import Stop
 

@@ -4,14 +4,14 @@ Every parameter of the PCDS model (paper Section III, eqs. 1-25), of the loading
 rig and of the sensors is declared once in :data:`PLANT_SCHEMA` with its SI
 unit, allowed range and a one-line description.  The *values* and their
 *sources* live in ``default_params.toml`` beside this module (format of
-:mod:`hil.config`: ``key = { value = ..., unit = "...", source = "..." }``,
+:mod:`hil_shared.config`: ``key = { value = ..., unit = "...", source = "..." }``,
 TOML sub-tables become dotted names such as ``pump.D_p``).
 
 :func:`load_plant_params` layers, lowest first: the shipped file (which must
 define every key), an optional user file (may define only some keys),
 environment variables ``PCDS_PLANT_<TABLE>_<KEY>``, explicit ``overrides``.
 Cross-checks between keys (A2 < A1, relief above tank, ...) follow; any error
-is a :class:`~hil.errors.ConfigError` naming file, key and what is allowed.
+is a :class:`~hil_shared.errors.ConfigError` naming file, key and what is allowed.
 
 Uncertainty bands: an entry of a physically uncertain parameter also states where
 the real rig's value may lie, ``band = [lo, hi]`` in the key's unit (optionally
@@ -30,8 +30,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from hil.config import Key, Schema, read_toml_flat
-from hil.errors import ConfigError
+from hil_shared.config import Key, Schema, read_toml_flat
+from hil_shared.errors import ConfigError
 
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("default_params.toml")
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from hil.errors import ConfigError, HilError
+from hil_shared.errors import ConfigError, HilError
 from plant_emulator.model import equations as m
 from plant_emulator.model.actuators import Actuators
 from plant_emulator.model.params import PlantParams

@@ -4,7 +4,7 @@ What is broken: the DUT answers each ``ForceSetpoint`` with ``StepEcho = step mo
 256`` where the DBC defines the low 10 bits (``step mod 1024``): the echo field
 was packed as a byte.  The control law (the reference PID) and everything else
 are right.  This DUT has its own protocol layer, written on python-can and the
-DBC alone (``hil.bus`` + ``hil.protocol.codec``, as ``docs/dut.md`` describes),
+DBC alone (``hil_shared.bus`` + ``hil_shared.protocol.codec``, as ``docs/dut.md`` describes),
 not on the DUT runtime, because the runtime would set the echo correctly.
 What a rig would show: the first 256 steps are answered, then every command
 names a step the plant is not waiting for; a lockstep plant gets no answer and
@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     from dut_adapters.reference.firmware import ReferenceFirmware
     from dut_adapters.reference.options import ReferenceOptions
     from dut_adapters.runtime.firmware import WireInputs
-    from hil.bus import BusConfig, BusEndpoint
-    from hil.protocol.codec import Protocol
+    from hil_shared.bus import BusConfig, BusEndpoint
+    from hil_shared.protocol.codec import Protocol
 
     proto = Protocol(os.environ.get("HIL_DBC") or None)
     period_s = float(os.environ.get("HIL_PERIOD_S", "0.001"))

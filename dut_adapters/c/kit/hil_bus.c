@@ -15,7 +15,7 @@
 #define _POSIX_C_SOURCE 200809L
 
 #include "hil_dut.h"
-#include "hil_options.h"   /* generated: the environment variables' names (hil/bus.py) */
+#include "hil_options.h"   /* generated: the environment variables' names (hil_shared/bus.py) */
 
 #include <errno.h>
 #include <math.h>
@@ -480,7 +480,7 @@ static int open_udp(hil_bus *bus, char *err, size_t err_len)
     /* as python-can (its receive timestamps); plain recv() never reads them */
     (void)setsockopt(bus->fd, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one);
 #endif
-    /* absorb bursts in the kernel, as hil/bus.py does (SO_RCVBUFFORCE needs CAP_NET_ADMIN) */
+    /* absorb bursts in the kernel, as hil_shared/bus.py does (SO_RCVBUFFORCE needs CAP_NET_ADMIN) */
 #ifdef SO_RCVBUFFORCE
     if (setsockopt(bus->fd, SOL_SOCKET, SO_RCVBUFFORCE, &rcvbuf, sizeof rcvbuf) < 0)
 #endif

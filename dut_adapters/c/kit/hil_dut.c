@@ -127,7 +127,7 @@ static void jdouble(jbuf *j, const char *key, double v)
 }
 
 /* ---------------------------------------------------------------------- */
-/* options: defaults, then HIL_* environment, then flags (hil.settings' precedence) */
+/* options: defaults, then HIL_* environment, then flags (hil_shared.settings' precedence) */
 
 static int option_value(const hil_option_decl *d, const char *text, hil_options *o, const char *where,
                         char *err, size_t err_len)
@@ -327,7 +327,7 @@ static int message_index(uint32_t id)
     return -1;
 }
 
-/* hil.protocol.codec.Protocol.decode_raw: the status, and the message index (-1: no usable name) */
+/* hil_shared.protocol.codec.Protocol.decode_raw: the status, and the message index (-1: no usable name) */
 static int classify(const hil_frame *f, int *index)
 {
     *index = -1;
@@ -359,7 +359,7 @@ static void count_status(frame_stats *s, int status)
     }
 }
 
-/* hil.protocol.e2e.CounterMonitor.check + FrameStats.count_sequence */
+/* hil_shared.protocol.e2e.CounterMonitor.check + FrameStats.count_sequence */
 static void count_sequence(node *n, int index, unsigned counter)
 {
     int last = n->monitor_last[index];
@@ -621,7 +621,7 @@ static int cmp_u32(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
-/* hil.metrics.percentiles (numpy's linear interpolation), ns -> us */
+/* hil_shared.metrics.percentiles (numpy's linear interpolation), ns -> us */
 static void write_step_cost(jbuf *j, node *n)
 {
     static const double levels[3] = { 50.0, 99.0, 99.9 };

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Iterable, Mapping
 
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 from .base import Commands, Controller, Measurements, saturate
 from .controllers import ADDITIONS, FEATURES, PcdsController
@@ -32,7 +32,7 @@ def make_controller(name: str, nominal: "NominalParams", period_s: float, *,  # 
                     comp_gain: Mapping[str, float] | None = None) -> Controller:
     """Build the named reference controller from the DUT's nominal parameters.
 
-    Raises :class:`~hil.errors.ConfigError` for an unknown name, a
+    Raises :class:`~hil_shared.errors.ConfigError` for an unknown name, a
     non-positive period, or a ``sign_error``/``comp_gain`` entry naming a
     compensator the controller does not have.
     """

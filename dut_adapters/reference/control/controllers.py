@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from typing import Iterable, Mapping
 
-from hil.errors import ConfigError
+from hil_shared.errors import ConfigError
 
 from . import compensators as comp
 from .base import Commands, Controller, Measurements

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hil.lazy import lazy_module
+from hil_shared.lazy import lazy_module
 
 signal = lazy_module("scipy.signal")  # imported at first use: a PID DUT starts without scipy
 

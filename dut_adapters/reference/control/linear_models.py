@@ -44,7 +44,7 @@ import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
-from hil.lazy import lazy_module
+from hil_shared.lazy import lazy_module
 
 signal = lazy_module("scipy.signal")  # imported at first use: a PID DUT starts without scipy
 

@@ -1,0 +1,261 @@
+"""The campaign's table and its one verdict: rows, threshold checks, the printed table, ``paper_table.json``.
+
+:class:`CampaignVerdict` is the single source of the campaign's outcome: the JSON
+document, the printed table's last line, ``summary.md``, the HTML report and the
+exit status all read it (``docs/campaigns.md``, "Verdict").  Outcome, first match:
+
+* ``error`` -- a run errored (nothing could be judged for that cell);
+* ``fail``  -- an asserted cell missed its threshold, or a run missed its own limits;
+* ``pass``  -- every run passed and every asserted cell met its threshold.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from hil.campaign.data import CampaignData, Threshold, band_text
+from hil.campaign.engine import CellRun
+from hil_shared.metrics import reduction_rate_pct
+
+try:  # the paper-form / ours flag of a row (the registry of the reference controllers)
+    from dut_adapters.reference.control import OUR_CONTROLLERS
+except ImportError:  # pragma: no cover - the reference package is part of the distribution
+    OUR_CONTROLLERS = ()
+from hil_shared.rundir import write_json
+
+TABLE_FORMAT = "hil.paper_table/2"
+
+
+def _threshold_verdict(th: Threshold | None, max_red: float | None, mean_red: float | None,
+                       cell: CellRun, base: CellRun | None, baseline: str) -> tuple[str | None, list[str]]:
+    """The cell's verdict (inside | outside | outside_expected | None when not asserted) and why."""
+    if th is None:
+        return None, []
+    why = []
+    if not cell.ok:
+        why.append(f"run errored: {cell.reason}")
+    if base is None:
+        why.append(f"no {baseline} baseline run for {cell.condition}")
+    elif not base.ok:
+        why.append(f"{baseline} baseline run errored: {base.reason}")
+    if why:
+        return "outside", why
+    for (ix, band), red in zip(th.bands(), (max_red, mean_red)):
+        if band is None:
+            continue
+        lo, hi = band
+        if red is None:
+            why.append(f"{ix}-error reduction undefined (needs both runs' {ix} error)")
+        elif red < lo:
+            why.append(f"{ix}-error reduction {red:.2f} % < {lo:g} % ({th.basis})")
+        elif hi is not None and red > hi:
+            why.append(f"{ix}-error reduction {red:.2f} % > {hi:g} % ({th.basis}: better than the paper's rig "
+                       f"by more than the tolerance)")
+    if not why:
+        return "inside", []
+    if th.expected_outside_band and all("undefined" not in w for w in why):
+        missed = [f"{ix}-error reduction {red:.2f} % also outside the expected {band_text(band)} %"
+                  for (ix, band), red in zip(((("max", th.expected_max_band)), ("mean", th.expected_mean_band)),
+                                             (max_red, mean_red))
+                  if band is not None and red is not None and not _inside(red, band)]
+        if not missed:
+            return "outside_expected", why + [f"expected: {th.expected_outside_band}"]
+        return "outside", why + missed
+    return "outside", why
+
+
+def _inside(value: float, band: Sequence[float | None]) -> bool:
+    lo, hi = band
+    return value >= lo and (hi is None or value <= hi)
+
+
+def build_rows(cells: Iterable[CellRun], data: CampaignData, base_dir: Path | None = None) -> list[dict]:
+    """Table rows from the cells of one campaign; reductions against the same campaign's baseline cell."""
+    cells = list(cells)
+    variants = [c for c in cells if c.variant is not None]
+    cells = [c for c in cells if c.variant is None]
+    base_of = {c.condition: c for c in cells if c.controller == data.baseline}
+    rows = []
+    for c in cells:
+        base = base_of.get(c.condition)
+        max_red = mean_red = None
+        if c.controller != data.baseline and base is not None and c.ok and base.ok:
+            max_red = reduction_rate_pct(base.max_force_error_N, c.max_force_error_N)
+            mean_red = reduction_rate_pct(base.mean_force_error_N, c.mean_force_error_N)
+        th = data.threshold(c.condition, c.controller)
+        verdict, why = _threshold_verdict(th, max_red, mean_red, c, base, data.baseline)
+        passed = {"inside": True, "outside": False}.get(verdict) if verdict else None
+        paper = data.paper_figures(c.condition, c.controller)
+        if not paper and c.controller in OUR_CONTROLLERS:  # ours beside the paper form it extends (pl+ -> pl)
+            paper = data.paper_figures(c.condition, c.controller.rstrip("+"))
+        run_dir = None
+        if c.run_dir is not None:
+            run_dir = str(c.run_dir)
+            if base_dir is not None:
+                try:
+                    run_dir = os.path.relpath(c.run_dir, base_dir)
+                except ValueError:
+                    pass
+        rows.append({
+            "condition": c.condition, "controller": c.controller,
+            "outcome": c.outcome, "ok": c.ok, "reason": c.reason,
+            "max_force_error_N": c.max_force_error_N, "mean_force_error_N": c.mean_force_error_N,
+            "rms_force_error_N": c.rms_force_error_N,
+            "max_reduction_pct": max_red, "mean_reduction_pct": mean_red,
+            "paper_max_force_error_N": paper.get("max_force_error_N"),
+            "paper_mean_force_error_N": paper.get("mean_force_error_N"),
+            "paper_max_reduction_pct": paper.get("max_reduction_pct"),
+            "paper_mean_reduction_pct": paper.get("mean_reduction_pct"),
+            "threshold": th.as_dict() if th is not None else None,
+            "band": ({ix: list(b) for ix, b in th.bands() if b is not None} if th is not None else None),
+            "form": "ours" if c.controller in OUR_CONTROLLERS else "paper",
+            "verdict": verdict, "passed": passed, "failures": why,
+            "simulated_s": c.simulated_s, "wall_s": c.wall_s, "run_dir": run_dir,
+        })
+        if variants and th is not None:
+            rows[-1].update(_variant_summary(c, variants, data.baseline))
+    return rows
+
+
+def _variant_summary(c: CellRun, variants: Sequence[CellRun], baseline: str) -> dict[str, Any]:
+    """The cell's reductions on each plant variant and their worst (lowest) value; the verdict stays nominal."""
+    mine = {v.variant: v for v in variants if v.condition == c.condition and v.controller == c.controller}
+    bases = {v.variant: v for v in variants if v.condition == c.condition and v.controller == baseline}
+    per = []
+    for i in sorted(mine):
+        v, b = mine[i], bases.get(i)
+        ok = v.ok and b is not None and b.ok
+        per.append({"variant": i, "outcome": v.outcome,
+                    "max_reduction_pct": reduction_rate_pct(b.max_force_error_N, v.max_force_error_N) if ok else None,
+                    "mean_reduction_pct": reduction_rate_pct(b.mean_force_error_N, v.mean_force_error_N) if ok else None})
+    out: dict[str, Any] = {"variants": per}
+    for ix in ("max", "mean"):
+        vals = [p[f"{ix}_reduction_pct"] for p in per if p[f"{ix}_reduction_pct"] is not None]
+        out[f"worst_{ix}_reduction_pct"] = min(vals) if vals else None
+    return out
+
+
+@dataclass
+class CampaignVerdict:
+    """The campaign's outcome and why, derived from its rows (the one source every output reads)."""
+
+    outcome: str
+    runs: int
+    runs_passed: int
+    errored: list[str] = field(default_factory=list)  # "cond/ctrl: reason"
+    runs_failed: list[str] = field(default_factory=list)
+    asserted: int = 0
+    thresholds_failed: list[str] = field(default_factory=list)
+    #: asserted cells outside their band for a reason the campaign file states (reported, not failed)
+    outside_expected: list[str] = field(default_factory=list)
+
+    @classmethod
+    def of(cls, rows: Sequence[Mapping[str, Any]]) -> "CampaignVerdict":
+        errored = [f"{r['condition']}/{r['controller']}: {r.get('reason')}" for r in rows if r.get("outcome") == "error"]
+        failed = [f"{r['condition']}/{r['controller']}: {r.get('reason')}" for r in rows if r.get("outcome") == "fail"]
+        asserted = [r for r in rows if r.get("threshold")]
+        th_failed = [f"{r['condition']}/{r['controller']}: " + "; ".join(r.get("failures") or ["no verdict"])
+                     for r in asserted if r.get("passed") is not True and r.get("outcome") != "error"
+                     and r.get("verdict") != "outside_expected"]
+        expected = [f"{r['condition']}/{r['controller']}" for r in asserted if r.get("verdict") == "outside_expected"]
+        outcome = "error" if errored else ("fail" if failed or th_failed else "pass")
+        return cls(outcome=outcome, runs=len(rows), runs_passed=sum(1 for r in rows if r.get("outcome") == "pass"),
+                   errored=errored, runs_failed=failed, asserted=len(asserted), thresholds_failed=th_failed,
+                   outside_expected=expected)
+
+    @property
+    def passed(self) -> bool:
+        return self.outcome == "pass"
+
+    @property
+    def exit_code(self) -> int:
+        from hil.verdict import EXIT_ERROR, EXIT_FAIL, EXIT_PASS
+
+        return {"pass": EXIT_PASS, "fail": EXIT_FAIL, "error": EXIT_ERROR}[self.outcome]
+
+    def line(self) -> str:
+        """One line: the outcome and, when not pass, why (the last line the campaign prints)."""
+        head = (f"campaign {self.outcome.upper()}: {self.runs_passed}/{self.runs} runs passed, "
+                f"{self.asserted - len(self.thresholds_failed) - len(self.outside_expected)}/{self.asserted} asserted cells "
+                f"inside their bands" + (f", {len(self.outside_expected)} outside as the campaign file expects "
+                                         f"({', '.join(self.outside_expected)})" if self.outside_expected else ""))
+        why = []
+        if self.errored:
+            why.append(f"{len(self.errored)} run(s) errored: " + "; ".join(self.errored[:3])
+                       + (" ..." if len(self.errored) > 3 else ""))
+        if self.runs_failed:
+            why.append(f"{len(self.runs_failed)} run(s) missed their limits: " + "; ".join(self.runs_failed[:3])
+                       + (" ..." if len(self.runs_failed) > 3 else ""))
+        if self.thresholds_failed:
+            why.append(f"{len(self.thresholds_failed)} asserted cell(s) failed: "
+                       + "; ".join(self.thresholds_failed[:3]) + (" ..." if len(self.thresholds_failed) > 3 else ""))
+        return head + (" -- " + " | ".join(why) if why else "")
+
+    def as_dict(self) -> dict:
+        return {"outcome": self.outcome, "runs": self.runs, "runs_passed": self.runs_passed, "errored": self.errored,
+                "runs_failed": self.runs_failed, "asserted": self.asserted,
+                "thresholds_failed": self.thresholds_failed, "outside_expected": self.outside_expected,
+                "line": self.line()}
+
+
+def _fmt(v: Any, nd: int = 1) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """Ours beside the paper's, one line per row: errors (N), reductions (%), threshold, verdicts."""
+    head = ["condition", "ctrl", "form", "run", "max N", "(paper)", "mean N", "(paper)", "max red %", "(paper)",
+            "mean red %", "(paper)", "band %", "cell"]
+    with_variants = any("variants" in r for r in rows)
+    if with_variants:
+        head[-1:-1] = ["worst max/mean red % (variants)"]
+    lines = []
+    for r in rows:
+        band = r.get("band") or {}
+        th_text = ",".join(f"{ix} {band_text(b)}" for ix, b in band.items()) if band else "-"
+        cell = {"inside": "pass", "outside": "FAIL", "outside_expected": "outside (expected)"}.get(r.get("verdict"), "-")
+        if r.get("verdict") is None and r.get("passed") is not None:  # rows of an older table
+            cell = "pass" if r.get("passed") else "FAIL"
+        lines.append([r["condition"], r["controller"], r.get("form", "-"), r.get("outcome", "-"),
+                      _fmt(r.get("max_force_error_N")), _fmt(r.get("paper_max_force_error_N")),
+                      _fmt(r.get("mean_force_error_N")), _fmt(r.get("paper_mean_force_error_N")),
+                      _fmt(r.get("max_reduction_pct")), _fmt(r.get("paper_max_reduction_pct")),
+                      _fmt(r.get("mean_reduction_pct")), _fmt(r.get("paper_mean_reduction_pct")),
+                      th_text, cell])
+        if with_variants:
+            worst = "-" if "variants" not in r else (f"{_fmt(r.get('worst_max_reduction_pct'))} / "
+                                                     f"{_fmt(r.get('worst_mean_reduction_pct'))} "
+                                                     f"({len(r['variants'])})")
+            lines[-1][-1:-1] = [worst]
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *lines)] if lines else [len(h) for h in head]
+    out = ["  ".join(h.ljust(w) for h, w in zip(head, widths)), "  ".join("-" * w for w in widths)]
+    for ln in lines:
+        out.append("  ".join(str(x).ljust(w) for x, w in zip(ln, widths)).rstrip())
+    return "\n".join(out)
+
+
+def table_document(rows: Sequence[Mapping[str, Any]], data: CampaignData, **meta: Any) -> dict:
+    """The ``paper_table.json`` document: meta, the paper's source and claims, the verdict, the rows."""
+    verdict = CampaignVerdict.of(rows)
+    doc: dict[str, Any] = {"campaign": "paper", "format": TABLE_FORMAT}
+    doc.update(meta)
+    doc["campaign_file"] = str(data.path)
+    doc["paper"] = {"source": data.paper_source, "claims": list(data.claims)}
+    doc["verdict"] = verdict.as_dict()
+    doc["passed"] = verdict.passed
+    doc["rows"] = list(rows)
+    return doc
+
+
+def write_paper_table(path: str | os.PathLike, rows: Sequence[Mapping[str, Any]], data: CampaignData,
+                      **meta: Any) -> Path:
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    return write_json(target, table_document(rows, data, **meta), indent=1)

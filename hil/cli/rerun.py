@@ -1,0 +1,48 @@
+"""``hil rerun RUN_DIR [--controller NAME | --dut-cmd ...]``: a new DUT against exactly a recorded run's spec.
+
+Condition (as played), seed, faults, plant parameters and overrides, timeouts and
+limits all come from the run's ``run_spec.json``; only the DUT changes (and the
+output directory).  For bisecting a regression: last night's run, tonight's firmware.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from hil_shared import settings
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    from hil.spec import DutChoice
+    from hil_shared.run_settings import RunSettings
+
+    p.add_argument("run_dir", metavar="RUN_DIR", help="the run to repeat")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    p.add_argument("--json", action="store_true", help="print result.json instead of the summary")
+    settings.add_arguments(p, RunSettings, only=("out",), title="run")
+    settings.add_arguments(p, DutChoice, title="the new DUT (default: the recorded run's)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.result import summary_table, verdict_line
+    from hil.runner import run as run_one
+    from hil.spec import DutChoice, RunRequest
+
+    req = RunRequest.of_run(args.run_dir)
+    new_dut = settings.values_from_args(DutChoice, args)
+    if new_dut:
+        req = dataclasses.replace(req, dut=DutChoice(**new_dut))
+        if new_dut.get("controller"):
+            req = dataclasses.replace(req, reference=dataclasses.replace(req.reference,
+                                                                         controller=new_dut["controller"]))
+    out = getattr(args, "out", None) or str(Path(args.run_dir).resolve().parent)
+    req = dataclasses.replace(req, settings=req.settings.replace(out=out))
+    res = run_one(req, progress=not args.quiet)
+    print(json.dumps(res.to_json(), indent=2) if args.json else summary_table(res))
+    print(f"run directory: {res.run_dir}")
+    print(verdict_line(res), file=sys.stdout if res.outcome == "pass" else sys.stderr)
+    return res.exit_code

@@ -1,0 +1,58 @@
+"""``hil run``: one condition against one DUT, judged against the condition's limits.
+
+Every flag is a declared setting (``docs/settings.md``): the run's
+(:class:`~hil_shared.run_settings.RunSettings`), the DUT choice
+(:class:`~hil.spec.DutChoice`) and the reference DUT's nominal parameters
+(:class:`~dut_adapters.reference.options.ReferenceOptions`).  Prints the summary
+with every measurement and its limit, then one line with the outcome.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from hil_shared import settings
+from hil_shared.run_settings import RunSettings
+
+REFERENCE_FLAGS = ("nominal", "nominal_set")
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    from dut_adapters.reference.options import ReferenceOptions
+    from hil.spec import DutChoice
+
+    settings.add_arguments(p, RunSettings, scope="harness", title="run")
+    settings.add_arguments(p, ReferenceOptions, only=REFERENCE_FLAGS, title="reference DUT")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    p.add_argument("--json", action="store_true", help="print result.json instead of the summary")
+    settings.add_arguments(p, DutChoice, title="DUT (give one of --controller, --dut-cmd, --dut-lib, --external; "
+                           "default: the reference PID)")
+
+
+def request_from_args(args: argparse.Namespace):
+    """The :class:`~hil.spec.RunRequest` a parsed ``hil run`` asks for."""
+    from dut_adapters.reference.options import ReferenceOptions
+    from hil.spec import DutChoice, RunRequest
+
+    s = settings.load(RunSettings, args=args, where="hil run")
+    dut = settings.load(DutChoice, args=args, use_env=False, where="hil run")
+    ref_values = settings.values_from_args(ReferenceOptions, args)
+    if dut.controller:
+        ref_values["controller"] = dut.controller
+    return RunRequest(settings=s, dut=dut, reference=ReferenceOptions(**ref_values))
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.result import summary_table, verdict_line
+    from hil.runner import run as run_one
+
+    res = run_one(request_from_args(args), progress=not args.quiet)
+    if args.json:
+        print(json.dumps(res.to_json(), indent=2))
+    else:
+        print(summary_table(res))
+        print(f"run directory: {res.run_dir}")
+    print(verdict_line(res), file=sys.stdout if res.outcome == "pass" else sys.stderr)
+    return res.exit_code

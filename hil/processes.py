@@ -1,0 +1,106 @@
+"""The run's two children: the emulator process and the DUT (through its adapter), one lifecycle each.
+
+:class:`EmulatorProcess` is ``python -m plant_emulator --spec RUN_DIR/spec.json``
+as a :class:`~hil_shared.process.ManagedProcess`, with a reader thread that keeps its
+newest progress line and copies its stdout to ``emulator.stdout``.
+:func:`dut_adapter_for` picks the DUT's adapter (the reference DUT goes through
+the same :class:`~dut_adapters.process.ProcessAdapter` your firmware does).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from dut_adapters.base import DutAdapter
+from hil.spec import ResolvedRun, reference_dut_argv
+from hil_shared.process import ManagedProcess
+from hil_shared.protocol.codec import DEFAULT_DBC
+from hil_shared.rundir import RunDir
+
+
+class _OutputReader(threading.Thread):
+    """Reads the emulator's stdout: keeps the newest progress line, copies everything to a file."""
+
+    def __init__(self, pipe, copy_path: Path) -> None:
+        super().__init__(name="emulator-stdout", daemon=True)
+        self.pipe = pipe
+        self.copy_path = copy_path
+        self.progress: dict | None = None
+
+    def run(self) -> None:
+        with open(self.copy_path, "wb") as copy:
+            for raw in iter(self.pipe.readline, b""):
+                copy.write(raw)
+                copy.flush()
+                line = raw.strip()
+                if line.startswith(b"{") and b"progress" in line:
+                    try:
+                        data = json.loads(line)
+                    except ValueError:
+                        continue
+                    if isinstance(data, dict) and "progress" in data:
+                        self.progress = data
+        try:
+            self.pipe.close()
+        except OSError:
+            pass
+
+
+def emulator_argv(spec: Path) -> list[str]:
+    """The emulator's command line for a run whose ``spec.json`` is ``spec``."""
+    return [sys.executable, "-m", "plant_emulator", "--spec", str(spec), "--progress"]
+
+
+class EmulatorProcess:
+    """The emulator of one run."""
+
+    def __init__(self, rd: RunDir, env: dict[str, str]) -> None:
+        self.rd = rd
+        self.process = ManagedProcess(emulator_argv(rd.spec),
+                                      name="emulator", env={**env, "PYTHONUNBUFFERED": "1"},
+                                      stderr=rd.emulator_stderr, pipe_stdout=True,
+                                      # harness gone: safe stop, recording closed; a stop goes to the
+                                      # emulator, never straight to its recording writer
+                                      death_signal=signal.SIGTERM, leader_first=True)
+        self.reader: _OutputReader | None = None
+
+    def start(self) -> "EmulatorProcess":
+        self.process.start()
+        self.reader = _OutputReader(self.process.stdout, self.rd.emulator_stdout)
+        self.reader.start()
+        return self
+
+    @property
+    def progress(self) -> dict | None:
+        return self.reader.progress if self.reader is not None else None
+
+    def poll(self) -> int | None:
+        return self.process.poll()
+
+    def wait(self, timeout_s: float) -> int | None:
+        return self.process.wait(timeout_s)
+
+    def stop(self, timeout_s: float) -> int | None:
+        """SIGTERM (the emulator safe-stops, closes its recording, writes its summary), SIGKILL after the timeout."""
+        status = self.process.stop(timeout_s)
+        if self.reader is not None:
+            self.reader.join(timeout=2.0)
+        return status
+
+
+def dut_adapter_for(r: ResolvedRun) -> DutAdapter:
+    """The adapter that runs this run's DUT."""
+    from dut_adapters.registry import make_adapter
+
+    dut = r.dut
+    if dut.external is not None:
+        return make_adapter("external", dut.external)
+    if dut.dut_lib is not None:
+        return make_adapter("sharedlib", dut.dut_lib, period_s=r.settings.period_s, dbc_path=DEFAULT_DBC)
+    argv = list(dut.dut_cmd) if dut.dut_cmd else reference_dut_argv(r)
+    return make_adapter(dut.dut_adapter if dut.dut_cmd else "process", argv, period_s=r.settings.period_s,
+                        dbc_path=DEFAULT_DBC)

@@ -1,9 +1,0 @@
-"""The harness protocol: one DBC, a generic codec, E2E counter and CRC."""
-
-from hil.protocol.codec import DEFAULT_DBC, STATUSES, Decoded, Protocol, default_protocol
-from hil.protocol.e2e import COUNTER_MODULO, CounterMonitor, FrameStats, crc8_sae_j1850, frame_crc
-
-__all__ = [
-    "COUNTER_MODULO", "DEFAULT_DBC", "STATUSES", "CounterMonitor", "Decoded", "FrameStats", "Protocol",
-    "crc8_sae_j1850", "default_protocol", "frame_crc",
-]

@@ -1,0 +1,203 @@
+"""One run: resolve the request, start emulator and DUT on one fresh bus, supervise, judge, write ``result.json``.
+
+The data flow (``docs/architecture.md``): ``RunRequest`` -> ``resolve`` (everything
+checked) -> ``spec.json`` -> emulator -> ``emulator.json``; DUT environment ->
+DUT -> ``dut_report.json``; both -> :mod:`~hil.verdict` -> ``result.json``.
+
+Supervision: the emulator ends a run by itself (finished, or a safe stop when the
+DUT goes silent), so the harness never kills it for being slow to finish its own
+work (closing the recording, writing its summary).  The only bound is the wall
+clock on the whole run (:func:`~hil.spec.wall_timeout_s`); when it is hit
+the outcome is ``error`` (``wall_timeout``) and the reason says what was still
+running.  SIGINT and SIGTERM to the harness stop both children and still write
+``result.json`` (``error``/``operator_stop``).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+import traceback
+from typing import TextIO
+
+from hil_shared.documents import DocumentError, DutInfo, DutReport, EmulatorSummary, RunResult
+from hil_shared.errors import DutError, HilError
+from hil import result as result_mod
+from hil.processes import EmulatorProcess, dut_adapter_for
+from hil.progress import Progress
+from hil.spec import ResolvedRun, RunRequest, resolve
+from hil.verdict import Supervision
+from hil_shared.process import exit_text, now_iso, tail
+from hil_shared.rundir import RunDir, write_json
+
+POLL_S = 0.05
+#: how often the harness looks for what a DUT's process left running (a /proc scan)
+TREE_CHECK_S = 0.5
+
+
+class _Interrupted(BaseException):
+    """SIGTERM to the harness, raised in the main thread so that everything is stopped and written."""
+
+
+class _interruptible:
+    """SIGTERM behaves like Ctrl-C (SIGINT) while a run is supervised (main thread only)."""
+
+    def __enter__(self):
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            def handler(signum, frame):  # noqa: ARG001
+                raise _Interrupted("SIGTERM")
+            self._old = signal.signal(signal.SIGTERM, handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGTERM, self._old)
+
+
+def run(request: RunRequest, progress: bool | TextIO = False) -> RunResult:
+    """Run ``request``; ``result.json`` is in the run directory whatever happened.
+
+    Raises :class:`~hil_shared.errors.ConfigError` before anything starts (and before
+    any directory is made) for an invalid request.
+    """
+    r = resolve(request)
+    rd = RunDir.create(r.settings.out, f"{r.condition.id}-{r.dut.label()}")
+    return _run_resolved(r, rd, progress)
+
+
+def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunResult:
+    s = r.settings
+    bar = Progress.to(progress, f"{r.condition.id} {r.dut.label()} {s.mode}")
+    sup = Supervision()
+    started_at = now_iso()
+    t0 = time.monotonic()
+    emu: EmulatorProcess | None = None
+    adapter = None
+    with _interruptible():
+        try:
+            try:
+                r.emulator_spec(str(rd.path)).write(rd.spec)
+                write_json(rd.run_spec, r.request.as_json())
+                emu = EmulatorProcess(rd, r.bus.to_env()).start()
+                adapter = dut_adapter_for(r)
+                try:
+                    adapter.start(r.bus, rd.path, dict(r.dut.dut_env))
+                except DutError as err:
+                    sup.dut_start_failed = str(err)
+                _supervise(r, emu, adapter, sup, t0, bar)
+            finally:
+                _stop_children(r, emu, adapter, sup)
+        except (KeyboardInterrupt, _Interrupted) as err:
+            sup.interrupted = "SIGTERM" if isinstance(err, _Interrupted) else "SIGINT"
+            _stop_children(r, emu, adapter, sup)
+        except Exception as err:  # noqa: BLE001 - whatever happened, stop everything and write the result
+            sup.internal_error = f"{type(err).__name__}: {err}"
+            sup.notes.append(traceback.format_exc(limit=5))
+            _stop_children(r, emu, adapter, sup)
+    bar.done()
+    return _collect(r, rd, emu, adapter, sup, started_at, time.monotonic() - t0)
+
+
+def _supervise(r: ResolvedRun, emu: EmulatorProcess, adapter, sup: Supervision, t0: float, bar: Progress) -> None:
+    """Wait for the emulator to end by itself, noting when the DUT ends; bounded by the run's wall time.
+
+    The DUT has ended when its process has and nothing it started runs on: a
+    launcher that exits while the firmware it started still runs is noted, and the
+    DUT counts as running until that firmware ends too.
+    """
+    deadline = t0 + r.wall_timeout_s
+    launcher_exit = None
+    next_tree_check = 0.0
+    while emu.poll() is None:
+        now = time.monotonic()
+        p = emu.progress
+        bar.bar(p.get("progress") if p else None, p.get("total") if p else None)
+        if adapter is not None and sup.dut_exit is None and not sup.dut_start_failed:
+            status = adapter.poll() if launcher_exit is None else launcher_exit
+            if status is not None and now >= next_tree_check:
+                lingering = adapter.lingering()
+                if lingering and launcher_exit is None:
+                    launcher_exit = status
+                    sup.notes.append(f"the DUT's process (pid {adapter.info().get('pid')}) ended with "
+                                     f"{exit_text(status)} at {_at(p)}, {now - t0:.2f} s after the start, while "
+                                     f"processes it started run on (pids {', '.join(map(str, lingering))}): the DUT "
+                                     f"runs until they end")
+                if lingering:
+                    next_tree_check = now + TREE_CHECK_S
+                else:
+                    sup.dut_exit = status
+                    sup.dut_ended_early = True
+                    sup.dut_ended_wall_s = now - t0
+                    sup.dut_ended_step = p.get("progress") if p else None
+        if now > deadline:
+            dut = "" if sup.dut_exit is not None else " and the DUT"
+            sup.wall_timeout = (f"the run did not end within its bound of {r.wall_timeout_s:.0f} s "
+                                f"(wall_timeout_s); still running: the emulator ({_at(p)}){dut}")
+            return
+        time.sleep(POLL_S)
+
+
+def _at(progress: dict | None) -> str:
+    return f"step {progress.get('progress')}/{progress.get('total')}" if progress else "before step 0"
+
+
+def _wait_for_dut(adapter, timeout_s: float) -> bool:
+    """Wait up to ``timeout_s`` for the DUT's process and everything it started to end; True if they did."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if adapter.poll() is not None and not adapter.lingering():
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(min(TREE_CHECK_S, POLL_S * 4))
+
+
+def _stop_children(r: ResolvedRun, emu: EmulatorProcess | None, adapter, sup: Supervision) -> None:
+    """Emulator first (its safe stop tells the DUT to exit), then the DUT: its grace to exit, then SIGTERM."""
+    s = r.settings
+    if emu is not None and emu.poll() is None:
+        sup.notes.append("emulator stopped by the harness (SIGTERM)")
+        emu.stop(s.stop_timeout_s)
+    elif emu is not None:
+        emu.stop(s.stop_timeout_s)  # reaps the reader thread and anything left in its group
+    if adapter is not None:
+        try:
+            if not sup.dut_start_failed and not _wait_for_dut(adapter, s.dut_exit_grace_s):
+                sup.notes.append("the DUT did not exit by itself after the run: stopped (SIGTERM)")
+                sup.dut_stopped_by_harness = adapter.poll() is None
+            adapter.stop(s.stop_timeout_s)
+        except HilError as err:
+            sup.notes.append(f"stopping the DUT failed: {err}")
+        strays = adapter.info().get("strays_stopped")
+        if strays:
+            sup.notes.append(f"stopped {len(strays)} process(es) the DUT had started outside its process group "
+                             f"(pids {', '.join(map(str, strays))})")
+        if sup.dut_exit is None:
+            sup.dut_exit = adapter.poll()
+
+
+def _collect(r: ResolvedRun, rd: RunDir, emu, adapter, sup: Supervision, started_at: str,
+             wall_s: float) -> RunResult:
+    summary, problem = None, None
+    try:
+        summary = EmulatorSummary.load(rd.emulator_summary)
+    except DocumentError as err:
+        problem = str(err)
+    report, report_problem = DutReport.read(rd.dut_report, rd.dut_stdout)
+    if emu is not None:
+        sup.emulator_exit = emu.poll()
+    sup.dut_stderr_tail = tail(rd.dut_stderr)
+    sup.emulator_stderr_tail = tail(rd.emulator_stderr)
+    info = adapter.info() if adapter is not None else {"adapter": r.dut.dut_adapter}
+    dut = DutInfo(adapter=info.get("adapter"), label=r.dut.label(),
+                  controller=None if (r.dut.dut_cmd or r.dut.external or r.dut.dut_lib) else (r.dut.controller
+                                                                            or r.request.reference.controller),
+                  argv=info.get("argv"), pid=info.get("pid"), exit_code=info.get("exit_code"),
+                  signal=info.get("signal"), started_at=info.get("started_at"), ended_at=info.get("ended_at"),
+                  stopped_by_harness=bool(info.get("stopped_by_harness")), report=report,
+                  report_problem=report_problem if adapter is not None and r.dut.external is None else None)
+    res = result_mod.build(r, rd, summary, problem, dut, report, sup, started_at, wall_s)
+    res.write(rd.result)
+    return res

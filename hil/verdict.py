@@ -1,0 +1,251 @@
+"""The verdict of one run: ``pass``, ``fail`` or ``error``, its reason, and every measurement judged.
+
+Rules, first match wins (``docs/results.md``, "Outcomes"):
+
+========================================================  =========  ===================
+what happened                                             outcome    reason_code
+========================================================  =========  ===================
+interrupted (Ctrl-C, SIGTERM to ``hil``)                  error      operator_stop
+the harness itself failed                                 error      internal_error
+the DUT could not be started                              error      dut_start_failed
+the run exceeded its wall-clock bound                     error      wall_timeout
+the emulator left no readable summary                     error      emulator_failed
+the emulator refused its configuration / crashed          error      config_error / internal_error
+the DUT process ended (crash, signal, exit) before        error      dut_exited
+the run finished
+the DUT never got ready (start-up timeout)                error      startup_timeout
+the DUT went silent (heartbeat timeout), or stopped       error      heartbeat_timeout /
+answering while its heartbeat stopped too                            command_timeout
+the model diverged                                        error      model_diverged
+the DUT exited non-zero after a finished run              error      dut_exit_code
+any measurement outside its limit (a safe stop for a      fail       limits
+DUT fault or for steps the live DUT did not answer counts
+as ``safe_stop = 1``, ``dut_fault = 1``)
+otherwise                                                 pass       -
+========================================================  =========  ===================
+
+``error`` means nothing about the firmware could be judged (the harness, the bus
+or the DUT process broke); ``fail`` means the firmware ran and missed a limit.
+The measurements are recorded in every case where the emulator left figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Iterable
+
+from hil_shared.documents import DutReport, EmulatorSummary, Failure, Measurement
+from hil_shared.limits import MEASUREMENTS, Limit
+from hil_shared.process import exit_text
+
+EXIT_PASS, EXIT_FAIL, EXIT_CONFIG, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+#: exit statuses of every ``hil`` subcommand (shown in each subcommand's --help)
+EXIT_CODES_HELP = ("exit status: 0 pass, 1 fail (the firmware missed a limit), 2 usage or configuration error, "
+                   "3 error (the harness, the bus or the DUT process broke), 130 interrupted")
+
+#: safe-stop reasons that say the DUT process is broken (hung, silent, never ready), not the firmware's control
+_ERROR_STOPS = {"startup_timeout", "heartbeat_timeout", "operator_stop", "internal_error", "model_diverged",
+                "dut_exited", "config_error"}
+
+
+@dataclass
+class Supervision:
+    """What the harness saw while it ran the processes."""
+
+    interrupted: str | None = None  # SIGINT / SIGTERM
+    internal_error: str | None = None
+    dut_start_failed: str | None = None
+    wall_timeout: str | None = None  # what was still running
+    emulator_exit: int | None = None
+    dut_exit: int | None = None  # the DUT's exit status
+    dut_ended_early: bool = False  # it ended while the emulator still ran the steps
+    dut_ended_wall_s: float | None = None
+    dut_ended_step: int | None = None
+    dut_stopped_by_harness: bool = False  # it did not exit by itself after the run: SIGTERM
+    dut_stderr_tail: str = ""
+    emulator_stderr_tail: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[str, Any]:
+    """Every measurement of :data:`hil_shared.limits.MEASUREMENTS` this run has a value for (None: not available)."""
+    v: dict[str, Any] = {name: None for name in MEASUREMENTS}
+    if summary is None or summary.error:
+        return v
+    fe, fs = summary.force_error, summary.sensor_force_error
+    v.update(max_force_error_N=fe.max_N, mean_force_error_N=fe.mean_N, rms_force_error_N=fe.rms_N,
+             sensor_max_force_error_N=fs.max_N, sensor_rms_force_error_N=fs.rms_N,
+             pressure_max_Pa=summary.pressure_max_Pa, pressure_min_Pa=summary.pressure_min_Pa,
+             low_chamber_pressure_mean_Pa=summary.low_chamber_pressure_mean_Pa,
+             safe_stop=0 if summary.safe_stop is None else 1)
+    fault = bool(report is not None and report.fault) or (
+        summary.safe_stop is not None and summary.safe_stop.reason == "dut_fault") or any(
+        e.get("kind") == "dut_state" and e.get("to") == "fault" for e in summary.events)
+    v["dut_fault"] = 1 if fault else 0
+    done = summary.steps.done or 0
+    suppressed = int((summary.faults or {}).get("suppressed_setpoint_steps") or 0)
+    if done:
+        # steps whose ForceSetpoint an injected bus fault kept from the DUT had nothing to answer
+        v["answered_fraction"] = min(1.0, (summary.steps.answered or 0) / max(1, done - suppressed))
+        at = summary.commands_at_limit
+        if at is None:  # an older emulator: its count of commands beyond the limit
+            act = summary.actuators or {}
+            at = {k: act.get(f"{k}_saturated", 0) for k in ("drive", "valve1", "valve2")}
+        v["drive_saturated_fraction"] = at.get("drive", 0) / done
+        v["valve_saturated_fraction"] = max(at.get("valve1", 0), at.get("valve2", 0)) / done
+    lost = 0
+    for side, names in (((summary.frames or {}).get("by_message") or {}, ("DutCommand", "DutHeartbeat")),
+                        (((report.frames if report else None) or {}).get("by_message") or {},
+                         ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus"))):
+        for name in names:
+            st = side.get(name) or {}
+            lost += sum(int(st.get(k) or 0) for k in ("lost", "corrupt", "bad_length")
+                        if isinstance(st.get(k), int))
+    v["frames_lost"] = lost
+    if summary.timing is not None and summary.mode == "realtime":
+        v["missed_commands"] = summary.timing.missed_commands
+        v["overruns"] = summary.timing.overruns
+    return v
+
+
+def judge(values: dict[str, Any], limits: Iterable[Limit]) -> list[Measurement]:
+    """Every measurement with its limit and verdict (``skip``: a limit but no value; no limit: recorded)."""
+    by_name = {lim.name: lim for lim in limits}
+    out = []
+    for name, (unit, desc) in MEASUREMENTS.items():
+        lim = by_name.get(name)
+        value = values.get(name)
+        if lim is None or lim.op is None:
+            outcome = "pass" if value is not None else "skip"
+            out.append(Measurement(name, value, unit, None, outcome, desc))
+            continue
+        held = lim.holds(value)
+        outcome = "skip" if held is None else ("pass" if held else "fail")
+        out.append(Measurement(name, value, unit, lim.bound(), outcome, desc))
+    return out
+
+
+def _fmt(value: Any, unit: str) -> str:
+    if isinstance(value, float):
+        text = f"{value:.4g}"
+    else:
+        text = str(value)
+    return f"{text} {unit}".strip()
+
+
+def decide(summary: EmulatorSummary | None, summary_problem: str | None, report: DutReport | None,
+           sup: Supervision, measurements: list[Measurement]) -> tuple[str, str | None, str | None, Failure | None]:
+    """``(outcome, reason_code, reason, failure)`` by the rules of the module docstring."""
+    def error(code: str, text: str, step=None, t_s=None, by="harness"):
+        return "error", code, f"{code}: {text}", Failure(code, text, step, t_s, sup.dut_ended_wall_s, by)
+
+    if sup.interrupted:
+        return error("operator_stop", f"the run was interrupted ({sup.interrupted}); both processes were stopped")
+    if sup.internal_error:
+        return error("internal_error", f"the harness failed: {sup.internal_error}")
+    if sup.dut_start_failed:
+        return error("dut_start_failed", sup.dut_start_failed)
+    if sup.wall_timeout:
+        return error("wall_timeout", sup.wall_timeout)
+    if summary is None:
+        text = f"the emulator ({exit_text(sup.emulator_exit)}) left no summary: {summary_problem}"
+        if sup.emulator_stderr_tail:
+            text += f"; its stderr: {sup.emulator_stderr_tail}"
+        return error("emulator_failed", text)
+    if summary.error:
+        code = str(summary.error.get("code") or "internal_error")
+        text = f"emulator {exit_text(sup.emulator_exit)}: {summary.error.get('text')}"
+        if code != "config_error" and sup.emulator_stderr_tail:
+            text += f"; its stderr: {sup.emulator_stderr_tail}"
+        return error(code, text, by="emulator")
+    stop = summary.safe_stop
+    step = stop.step if stop else None
+    t_s = stop.t_s if stop else None
+    if sup.dut_ended_early and not summary.ok and not _dut_followed_plant(sup.dut_exit, report):
+        text = f"the DUT process ended with {exit_text(sup.dut_exit)}"
+        if sup.dut_ended_wall_s is not None:
+            text += f" at t={sup.dut_ended_wall_s:.2f} s after the start"
+        s = step if step is not None else sup.dut_ended_step
+        if s is not None:
+            text += f", step {s}"
+        text += ", before the run finished"
+        if sup.dut_stderr_tail:
+            text += f"; its stderr: {sup.dut_stderr_tail}"
+        if stop is not None:
+            text += f"; emulator: {stop.reason}: {stop.text}"
+        return error("dut_exited", text, s, t_s)
+    if stop is not None and (stop.reason in _ERROR_STOPS or (stop.reason == "command_timeout" and not stop.dut_alive)):
+        what = {"startup_timeout": "the DUT never got ready", "heartbeat_timeout": "the DUT went silent (hung)",
+                "command_timeout": "the DUT stopped answering and its heartbeat stopped too (hung)",
+                "model_diverged": "the plant model diverged"}.get(stop.reason, "the run was stopped")
+        return error(stop.reason, f"{what}: {stop.text}", step, t_s, "emulator")
+    if sup.dut_exit not in (0, None) and not sup.dut_stopped_by_harness:
+        text = f"the run finished but the DUT exited with {exit_text(sup.dut_exit)}"
+        if sup.dut_stderr_tail:
+            text += f"; its stderr: {sup.dut_stderr_tail}"
+        return error("dut_exit_code", text)
+    failed = [m for m in measurements if m.outcome == "fail"]
+    if failed:
+        parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" for m in failed]
+        text = "; ".join(parts)
+        if stop is not None:
+            text += f"; safe stop: {stop.reason}: {stop.text}"
+        return "fail", "limits", f"limits: {text}", Failure("limits", text, step, t_s, None, "limits")
+    return "pass", None, None, None
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One run judged: the outcome, why, and every measurement with its limit."""
+
+    outcome: str
+    reason_code: str | None
+    reason: str | None
+    failure: Failure | None
+    measurements: list[Measurement]
+
+    def failed(self) -> list[Measurement]:
+        return [m for m in self.measurements if m.outcome == "fail"]
+
+
+def evaluate(summary: EmulatorSummary | None, summary_problem: str | None, report: DutReport | None,
+             limits: Iterable[Limit], sup: Supervision | None = None) -> Verdict:
+    """Measure, judge against ``limits`` and decide: the one path every run's verdict takes.
+
+    Two-process runs pass what the harness saw (``sup``); an in-process run
+    (:func:`evaluate_inprocess`) has no processes to supervise.
+    """
+    sup = sup if sup is not None else Supervision()
+    measurements = judge(measure(summary, report), limits)
+    outcome, code, reason, failure = decide(summary, summary_problem, report, sup, measurements)
+    return Verdict(outcome, code, reason, failure, measurements)
+
+
+def evaluate_inprocess(run: Any, limits: Iterable[Limit]) -> Verdict:
+    """The verdict of an :class:`~hil.inprocess.InProcessRun` (same rules, same measurements)."""
+    from hil_shared.typed_json import from_json
+
+    report = None
+    if run.dut_report:
+        report = from_json(DutReport, {**run.dut_report, "format": DutReport.FORMAT}, "in-process DUT report",
+                           strict=False)
+    sup = Supervision(dut_exit=run.dut_exit_code)
+    return evaluate(run.summary, None, report, limits, sup)
+
+
+def _dut_followed_plant(status: int | None, report: DutReport | None) -> bool:
+    """True if the DUT ended with 0 because the plant told it to (PlantStatus finished / safe_stop)."""
+    return status == 0 and report is not None and report.exit_reason in ("plant_finished", "plant_safe_stop")
+
+
+def exit_code(outcome: str, reason_code: str | None) -> int:
+    """``hil run``'s exit status for an outcome."""
+    if outcome == "pass":
+        return EXIT_PASS
+    if outcome == "fail":
+        return EXIT_FAIL
+    if reason_code == "operator_stop":
+        return EXIT_INTERRUPTED
+    if reason_code == "config_error":
+        return EXIT_CONFIG
+    return EXIT_ERROR
