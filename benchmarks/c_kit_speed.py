@@ -29,7 +29,7 @@ def _run(out: Path, dut_args: list[str]) -> dict:
     code = hil_main(["run", "--condition", "table1-1", "--out", str(out), "-q", "--no-record", *dut_args])
     (run_dir,) = set(out.iterdir()) - before
     result = json.loads((run_dir / "result.json").read_text())
-    report = json.loads((run_dir / "dut_report.json").read_text())
+    report = json.loads((run_dir / "dut" / "dut_report.json").read_text())
     emulator = json.loads((run_dir / "emulator.json").read_text())
     return {"code": code, "realtime_factor": emulator.get("realtime_factor"),
             "step_cost_us": report.get("timing", {}).get("step_cost_us", {}),

@@ -11,14 +11,16 @@ variables (documented in ``docs/dut.md``):
 ``HIL_CAN_OPTIONS``   extra python-can keyword arguments as JSON (if any)
 ``HIL_DBC``           path of the protocol DBC
 ``HIL_PERIOD_S``      control period, s
-``HIL_RUN_DIR``       the run directory
-``HIL_DUT_REPORT``    where to write the DUT's report (one JSON object)
+``HIL_RUN_DIR``       the DUT's own directory in the run (``RUN/dut``), the only place it may write
+``HIL_DUT_DIR``       the same directory (the explicit name)
+``HIL_DUT_REPORT``    where to write the DUT's report (one JSON object), inside that directory
 ``CAN_INTERFACE``     python-can's own variables, the same bus: ``can.Bus()``
 ``CAN_CHANNEL``       with no arguments joins it (``CAN_CONFIG``: JSON of the
 ``CAN_CONFIG``        port, hop limit, FD flag and options; ``BusConfig.to_env``)
 =================== =========================================================
 
-stdout and stderr go to ``run_dir/dut.stdout`` and ``run_dir/dut.stderr``.
+stdout and stderr go to ``run_dir/dut/dut.stdout`` and ``run_dir/dut/dut.stderr``: the DUT is
+never told where the run directory itself is (``docs/security.md``).
 The process is a :class:`~hil_shared.process.ManagedProcess`: its own session, so
 SIGTERM/SIGKILL reach any children it started as well, and descendants that left
 the session are found by their inherited token and stopped with it; it dies
@@ -65,11 +67,13 @@ class ProcessAdapter(DutAdapter):
     def environment(self, bus_config: BusConfig, run_dir: Path) -> dict[str, str]:
         """The HIL_* variables this DUT gets (on top of the harness's own environment)."""
         env = bus_config.to_env()
+        rd = rundir.RunDir(run_dir)
         env.update({
             ENV_DBC: str(self.dbc_path),
             ENV_PERIOD: repr(self.period_s),
-            rundir.ENV_RUN_DIR: str(run_dir),
-            rundir.ENV_DUT_REPORT: str(rundir.RunDir(run_dir).dut_report),
+            rundir.ENV_RUN_DIR: str(rd.dut_dir),
+            rundir.ENV_DUT_DIR: str(rd.dut_dir),
+            rundir.ENV_DUT_REPORT: str(rd.dut_report),
         })
         return env
 
@@ -77,6 +81,7 @@ class ProcessAdapter(DutAdapter):
         full_env = self.environment(bus_config, run_dir)
         full_env.update(env)
         rd = rundir.RunDir(run_dir)
+        rd.make_dut_dir()
         self.report_path = Path(full_env[rundir.ENV_DUT_REPORT])
         self.stdout_path, self.stderr_path = rd.dut_stdout, rd.dut_stderr
         self.process = ManagedProcess(self.argv, name="DUT", env=full_env, stdout=self.stdout_path,

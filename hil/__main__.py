@@ -6,7 +6,7 @@ import sys
 def _main() -> int:
     from hil.cli import main
 
-    return main()
+    return main(None)
 
 
 if __name__ == "__main__":

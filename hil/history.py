@@ -241,17 +241,39 @@ class History:
         return [dict(zip(cols, row)) for row in cur.fetchall()]
 
     def points(self) -> list["Point"]:
-        """Every cell of every session, oldest session first, with its metrics."""
-        rows = self.db.execute(
-            "SELECT c.id, c.session_id, s.started_at, s.label, c.firmware, c.firmware_version, c.condition, "
-            "c.controller, c.seed, c.mode, c.harness_version, c.outcome, c.reason, c.run_dir "
-            "FROM cells c JOIN sessions s ON s.id = c.session_id ORDER BY c.session_id, c.id").fetchall()
+        """Every cell of every session, oldest session first, with its metrics; a value of the wrong type in the
+        store (SQLite keeps whatever it is given) is a ConfigError naming the row and column, never a crash."""
+        cols = ("id", "session_id", "started_at", "label", "firmware", "firmware_version", "condition",
+                "controller", "seed", "mode", "harness_version", "outcome", "reason", "run_dir")
+        try:
+            rows = self.db.execute(
+                "SELECT c.id, c.session_id, s.started_at, s.label, c.firmware, c.firmware_version, c.condition, "
+                "c.controller, c.seed, c.mode, c.harness_version, c.outcome, c.reason, c.run_dir "
+                "FROM cells c JOIN sessions s ON s.id = c.session_id ORDER BY c.session_id, c.id").fetchall()
+            metric_rows = self.db.execute("SELECT cell_id, name, value FROM metrics").fetchall()
+        except sqlite3.DatabaseError as err:
+            raise ConfigError(f"history {self.path}: cannot be read: {err}") from None
+        for r in rows:
+            for col, value in zip(cols, r):
+                self._check(f"cells row {r[0]}", col, value, int if col in ("id", "session_id", "seed") else str,
+                            nullable=col not in ("id", "session_id"))
         metrics: dict[int, dict[str, float]] = {}
-        for cell_id, name, value in self.db.execute("SELECT cell_id, name, value FROM metrics"):
-            metrics.setdefault(cell_id, {})[name] = value
+        for cell_id, name, value in metric_rows:
+            self._check(f"metrics of cell {cell_id!r}", "name", name, str, nullable=False)
+            self._check(f"metrics of cell {cell_id!r}", name, value, float, nullable=False)
+            metrics.setdefault(cell_id, {})[name] = float(value)
         return [Point(session_id=r[1], started_at=r[2], session_label=r[3], firmware=r[4], firmware_version=r[5],
                       condition=r[6], controller=r[7], seed=r[8], mode=r[9], harness_version=r[10], outcome=r[11],
                       reason=r[12], run_dir=r[13], metrics=metrics.get(r[0], {})) for r in rows]
+
+    def _check(self, where: str, column: str, value: Any, kind: type, *, nullable: bool) -> None:
+        if value is None and nullable:
+            return
+        ok = isinstance(value, (int, float)) if kind is float else isinstance(value, kind)
+        if not ok or isinstance(value, bool):
+            what = {int: "an integer", float: "a number", str: "text"}[kind]
+            raise ConfigError(f"history {self.path}: {where}: {column} is {value!r:.60} "
+                              f"({type(value).__name__}), expected {what}")
 
 
 @dataclass

@@ -10,6 +10,7 @@ the same :class:`~dut_adapters.process.ProcessAdapter` your firmware does).
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import threading
@@ -23,19 +24,37 @@ from hil_shared.rundir import RunDir
 
 
 class _OutputReader(threading.Thread):
-    """Reads the emulator's stdout: keeps the newest progress line, copies everything to a file."""
+    """Reads the emulator's stdout: keeps the newest progress line and its summary, copies the rest to a file.
+
+    The summary line (:data:`hil_shared.channel.SUMMARY_MARK`) is what the harness
+    judges: it came through this pipe, which no DUT holds, not through a file the DUT
+    could have rewritten.
+    """
 
     def __init__(self, pipe, copy_path: Path) -> None:
         super().__init__(name="emulator-stdout", daemon=True)
         self.pipe = pipe
         self.copy_path = copy_path
         self.progress: dict | None = None
+        #: ``(value, problem)`` of the summary line, None until it came
+        self.summary: tuple | None = None
 
     def run(self) -> None:
-        with open(self.copy_path, "wb") as copy:
-            for raw in iter(self.pipe.readline, b""):
-                copy.write(raw)
-                copy.flush()
+        from hil_shared.channel import parse_summary_line
+
+        from hil_shared.rundir import create_new
+
+        with os.fdopen(create_new(self.copy_path), "wb", buffering=0) as copy:
+            for raw in iter(lambda: self.pipe.readline(MAX_LINE_BYTES), b""):
+                summary = parse_summary_line(raw)
+                if summary is not None:
+                    self.summary = summary
+                    continue
+                try:
+                    copy.write(raw)
+                    copy.flush()
+                except OSError:  # a full disk: keep reading (the summary line still has to come)
+                    pass
                 line = raw.strip()
                 if line.startswith(b"{") and b"progress" in line:
                     try:
@@ -50,17 +69,23 @@ class _OutputReader(threading.Thread):
             pass
 
 
-def emulator_argv(spec: Path) -> list[str]:
-    """The emulator's command line for a run whose ``spec.json`` is ``spec``."""
-    return [sys.executable, "-m", "plant_emulator", "--spec", str(spec), "--progress"]
+#: the longest stdout line read whole (the summary line; a few hundred kB at most)
+MAX_LINE_BYTES = 32 * 1024 * 1024
+
+
+def emulator_argv() -> list[str]:
+    """The emulator's command line: its spec on stdin, its summary on stdout (:mod:`hil_shared.channel`)."""
+    from hil_shared.channel import SPEC_FROM_STDIN
+
+    return [sys.executable, "-m", "plant_emulator", "--spec", SPEC_FROM_STDIN, "--progress", "--summary-stdout"]
 
 
 class EmulatorProcess:
-    """The emulator of one run."""
+    """The emulator of one run; ``spec`` is the bytes of its ``spec.json`` (given on its stdin)."""
 
-    def __init__(self, rd: RunDir, env: dict[str, str]) -> None:
+    def __init__(self, rd: RunDir, env: dict[str, str], spec: bytes) -> None:
         self.rd = rd
-        self.process = ManagedProcess(emulator_argv(rd.spec),
+        self.process = ManagedProcess(emulator_argv(), stdin_data=spec,
                                       name="emulator", env={**env, "PYTHONUNBUFFERED": "1"},
                                       stderr=rd.emulator_stderr, pipe_stdout=True,
                                       # harness gone: safe stop, recording closed; a stop goes to the
@@ -77,6 +102,11 @@ class EmulatorProcess:
     @property
     def progress(self) -> dict | None:
         return self.reader.progress if self.reader is not None else None
+
+    @property
+    def summary(self) -> tuple | None:
+        """``(value, problem)`` of the summary the emulator sent on its stdout; None if it sent none."""
+        return self.reader.summary if self.reader is not None else None
 
     def poll(self) -> int | None:
         return self.process.poll()

@@ -16,6 +16,7 @@ running.  SIGINT and SIGTERM to the harness stop both children and still write
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -29,31 +30,48 @@ from hil.progress import Progress
 from hil.spec import ResolvedRun, RunRequest, resolve
 from hil.verdict import Supervision
 from hil_shared.process import exit_text, now_iso, tail
-from hil_shared.rundir import RunDir, write_json
+from hil_shared import rundir
+from hil_shared.rundir import RunDir
+from hil import verdict as verdict_mod
+from hil.custody import Custody
+from hil.record_check import recording_problem
 
 POLL_S = 0.05
+#: disk set aside at the start of a run so that result.json fits even when the run fills the disk
+RESULT_RESERVE_BYTES = 4 * 1024 * 1024
 #: how often the harness looks for what a DUT's process left running (a /proc scan)
 TREE_CHECK_S = 0.5
 
 
-class _Interrupted(BaseException):
-    """SIGTERM to the harness, raised in the main thread so that everything is stopped and written."""
+class _Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM to the harness, raised in the main thread so that everything is stopped and written."""
 
 
 class _interruptible:
-    """SIGTERM behaves like Ctrl-C (SIGINT) while a run is supervised (main thread only)."""
+    """While a run is supervised (main thread only), the first SIGINT or SIGTERM interrupts it; every later one
+    is counted, never raised, so that stopping the children and writing ``result.json`` always finish (each
+    bounded by the stop timeout), however impatient the user."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __enter__(self):
-        self._old = None
+        self._old: dict = {}
+        self.first: str | None = None
+        self.more = 0
         if threading.current_thread() is threading.main_thread():
-            def handler(signum, frame):  # noqa: ARG001
-                raise _Interrupted("SIGTERM")
-            self._old = signal.signal(signal.SIGTERM, handler)
+            for sig in self.SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handler)
         return self
 
+    def _handler(self, signum, frame):  # noqa: ARG001
+        if self.first is None:
+            self.first = signal.Signals(signum).name
+            raise _Interrupted(self.first)
+        self.more += 1
+
     def __exit__(self, *exc):
-        if self._old is not None:
-            signal.signal(signal.SIGTERM, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 def run(request: RunRequest, progress: bool | TextIO = False) -> RunResult:
@@ -63,8 +81,11 @@ def run(request: RunRequest, progress: bool | TextIO = False) -> RunResult:
     any directory is made) for an invalid request.
     """
     r = resolve(request)
-    rd = RunDir.create(r.settings.out, f"{r.condition.id}-{r.dut.label()}")
-    return _run_resolved(r, rd, progress)
+    rd = RunDir.create(r.settings.out, f"{r.condition.id}-{r.dut.label()}").hold()
+    try:
+        return _run_resolved(r, rd, progress)
+    finally:
+        rd.release()
 
 
 def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunResult:
@@ -75,12 +96,15 @@ def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunRes
     t0 = time.monotonic()
     emu: EmulatorProcess | None = None
     adapter = None
-    with _interruptible():
+    custody = Custody(rd)
+    if not rd.reserve(RESULT_RESERVE_BYTES):
+        sup.notes.append(f"could not set {RESULT_RESERVE_BYTES} bytes aside for result.json (the disk is full?)")
+    with _interruptible() as guard:
         try:
             try:
-                r.emulator_spec(str(rd.path)).write(rd.spec)
-                write_json(rd.run_spec, r.request.as_json())
-                emu = EmulatorProcess(rd, r.bus.to_env()).start()
+                spec = custody.publish(rundir.SPEC, r.emulator_spec(str(rd.path)).to_json())
+                custody.publish(rundir.RUN_SPEC, r.request.as_json())
+                emu = EmulatorProcess(rd, r.bus.to_env(), spec).start()
                 adapter = dut_adapter_for(r)
                 try:
                     adapter.start(r.bus, rd.path, dict(r.dut.dut_env))
@@ -90,14 +114,17 @@ def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunRes
             finally:
                 _stop_children(r, emu, adapter, sup)
         except (KeyboardInterrupt, _Interrupted) as err:
-            sup.interrupted = "SIGTERM" if isinstance(err, _Interrupted) else "SIGINT"
+            sup.interrupted = str(err) if isinstance(err, _Interrupted) else "SIGINT"
             _stop_children(r, emu, adapter, sup)
         except Exception as err:  # noqa: BLE001 - whatever happened, stop everything and write the result
             sup.internal_error = f"{type(err).__name__}: {err}"
             sup.notes.append(traceback.format_exc(limit=5))
             _stop_children(r, emu, adapter, sup)
-    bar.done()
-    return _collect(r, rd, emu, adapter, sup, started_at, time.monotonic() - t0)
+        bar.done()
+        if guard.more:
+            sup.notes.append(f"{guard.more} more signal(s) came while the run was being stopped and written: "
+                             f"counted, not acted on")
+        return _collect(r, rd, custody, emu, adapter, sup, started_at, time.monotonic() - t0)
 
 
 def _supervise(r: ResolvedRun, emu: EmulatorProcess, adapter, sup: Supervision, t0: float, bar: Progress) -> None:
@@ -178,13 +205,34 @@ def _stop_children(r: ResolvedRun, emu: EmulatorProcess | None, adapter, sup: Su
             sup.dut_exit = adapter.poll()
 
 
-def _collect(r: ResolvedRun, rd: RunDir, emu, adapter, sup: Supervision, started_at: str,
-             wall_s: float) -> RunResult:
-    summary, problem = None, None
+def _emulator_summary(emu: EmulatorProcess | None) -> tuple[dict | None, EmulatorSummary | None, str | None]:
+    """The summary the emulator sent on its private channel: ``(raw, summary, problem)``; never the file."""
+    sent = emu.summary if emu is not None else None
+    if sent is None:
+        return None, None, "it sent no summary on its channel (its stdout)"
+    data, problem = sent
+    if problem is not None:
+        return None, None, problem
     try:
-        summary = EmulatorSummary.load(rd.emulator_summary)
+        return data, EmulatorSummary.parse(data, "emulator summary"), None
     except DocumentError as err:
-        problem = str(err)
+        return None, None, str(err)
+
+
+def _collect(r: ResolvedRun, rd: RunDir, custody: Custody, emu, adapter, sup: Supervision, started_at: str,
+             wall_s: float) -> RunResult:
+    rd.free_reserve()
+    raw, summary, problem = _emulator_summary(emu)
+    if raw is not None:
+        custody.hold(rundir.EMULATOR_SUMMARY, raw)
+    tampered = custody.restore()  # every DUT process is gone: the harness's own copies go back in place
+    for name in tampered:
+        sup.notes.append(f"{name} was changed while the run ran (not by the harness): replaced by the harness's "
+                         f"own copy; the verdict rests on that copy")
+    if rd.moved():
+        sup.notes.append(f"the run directory {rd.path} was renamed or replaced while the run ran: the harness "
+                         f"wrote its documents into the directory it created")
+    sup.recording_problem = recording_problem(rd, summary, r.settings.record)
     report, report_problem = DutReport.read(rd.dut_report, rd.dut_stdout)
     if emu is not None:
         sup.emulator_exit = emu.poll()
@@ -199,5 +247,28 @@ def _collect(r: ResolvedRun, rd: RunDir, emu, adapter, sup: Supervision, started
                   stopped_by_harness=bool(info.get("stopped_by_harness")), report=report,
                   report_problem=report_problem if adapter is not None and r.dut.external is None else None)
     res = result_mod.build(r, rd, summary, problem, dut, report, sup, started_at, wall_s)
-    res.write(rd.result)
+    res.documents, res.tampered = custody.digests(), tampered
+    _publish_result(rd, res)
     return res
+
+
+def _publish_result(rd: RunDir, res: RunResult) -> None:
+    """``result.json``; on a full disk as much of it as fits (outcome ``error``, reason ``disk_full``)."""
+    try:
+        rd.publish_json(rundir.RESULT, res.to_json())
+        return
+    except OSError as err:
+        why = err.strerror or str(err)
+    text = f"result.json could not be written whole ({why}); this is its short form"
+    if res.outcome != "error":
+        res.outcome, res.exit_code = "error", verdict_mod.EXIT_ERROR
+        res.reason_code, res.reason = "disk_full", f"disk_full: {text}"
+    res.notes.append(text)
+    short = {k: v for k, v in res.to_json().items()
+             if k in ("format", "outcome", "exit_code", "run_dir", "condition", "reason_code", "reason", "failure",
+                      "measurements", "notes", "documents", "tampered", "steps", "force_error")}
+    try:
+        rd.publish_json(rundir.RESULT, short, indent=None)
+    except OSError as err:
+        print(f"hil: {rd.path}: result.json cannot be written ({err.strerror or err}): {res.outcome}: {res.reason}",
+              file=sys.stderr)

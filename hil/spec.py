@@ -107,14 +107,47 @@ class RunRequest:
 
     @classmethod
     def of_run(cls, run_dir: str | Path) -> "RunRequest":
-        """The request a run directory was made with."""
-        from hil_shared.rundir import RunDir, read_json_bounded
+        """The request a run directory was made with, only if it is the one the harness wrote.
 
-        path = RunDir(run_dir).run_spec
-        data, problem = read_json_bounded(path)
+        ``run_spec.json`` is checked against the SHA-256 that the harness put in the run's
+        ``result.json`` (written after every DUT process had ended): a request a DUT
+        rewrote, or one with no such record, is refused (``docs/security.md``).
+        """
+        import hashlib
+
+        from hil_shared.rundir import RUN_SPEC, RunDir, parse_json_bounded, read_json_bounded
+
+        rd = RunDir(run_dir)
+        raw = rd.read_held(RUN_SPEC)
+        if raw is None:
+            raise ConfigError(f"{run_dir}: cannot read the run's request: {RUN_SPEC} is missing or not a regular file")
+        result, problem = read_json_bounded(rd.result)
+        recorded = result.get("documents") if isinstance(result, Mapping) else None
+        expected = recorded.get(RUN_SPEC) if isinstance(recorded, Mapping) else None
+        if not isinstance(expected, str):
+            why = problem or "it records no digest of the request"
+            raise ConfigError(f"{run_dir}: the run's request cannot be verified ({rd.result.name}: {why}); only a "
+                              f"request the harness recorded is run again")
+        if hashlib.sha256(raw).hexdigest() != expected:
+            raise ConfigError(f"{run_dir}: {RUN_SPEC} is not the request the harness recorded (its SHA-256 differs "
+                              f"from the one in result.json): it was changed after the run; not run")
+        data, problem = parse_json_bounded(raw, RUN_SPEC)
         if problem is not None:
             raise ConfigError(f"{run_dir}: cannot read the run's request: {problem}")
-        return cls.from_json(data, str(path))
+        return cls.from_json(data, str(rd.run_spec))
+
+    def describe_dut(self) -> str:
+        """The DUT this request runs, as a user should see it before it runs (the full command line)."""
+        import shlex
+
+        d = self.dut
+        if d.dut_cmd:
+            return f"command: {shlex.join(d.dut_cmd)}"
+        if d.dut_lib:
+            return f"shared library: {d.dut_lib}"
+        if d.external:
+            return f"external DUT: {d.external}"
+        return f"reference controller: {d.controller or self.reference.controller}"
 
 
 #: which settings class each keyword of :func:`request_from_kwargs` belongs to

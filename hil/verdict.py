@@ -18,6 +18,8 @@ the DUT went silent (heartbeat timeout), or stopped       error      heartbeat_t
 answering while its heartbeat stopped too                            command_timeout
 the model diverged                                        error      model_diverged
 the DUT exited non-zero after a finished run              error      dut_exit_code
+the recording is not whole (not finished, missing, or     error      recording_incomplete
+changed after the writer wrote it)
 any measurement outside its limit (a safe stop for a      fail       limits
 DUT fault or for steps the live DUT did not answer counts
 as ``safe_stop = 1``, ``dut_fault = 1``)
@@ -55,6 +57,8 @@ class Supervision:
     interrupted: str | None = None  # SIGINT / SIGTERM
     internal_error: str | None = None
     dut_start_failed: str | None = None
+    #: the recording is not whole (:mod:`hil.record_check`): what is wrong and what was kept
+    recording_problem: str | None = None
     wall_timeout: str | None = None  # what was still running
     emulator_exit: int | None = None
     dut_exit: int | None = None  # the DUT's exit status
@@ -94,11 +98,13 @@ def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[s
         v["drive_saturated_fraction"] = at.get("drive", 0) / done
         v["valve_saturated_fraction"] = max(at.get("valve1", 0), at.get("valve2", 0)) / done
     lost = 0
-    for side, names in (((summary.frames or {}).get("by_message") or {}, ("DutCommand", "DutHeartbeat")),
-                        (((report.frames if report else None) or {}).get("by_message") or {},
-                         ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus"))):
+    for frames, names in ((summary.frames, ("DutCommand", "DutHeartbeat")),
+                          (report.frames if report else None,
+                           ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus"))):
+        side = (frames or {}).get("by_message")
         for name in names:
-            st = side.get(name) or {}
+            st = side.get(name) if isinstance(side, dict) else None
+            st = st if isinstance(st, dict) else {}
             lost += sum(int(st.get(k) or 0) for k in ("lost", "corrupt", "bad_length")
                         if isinstance(st.get(k), int))
     v["frames_lost"] = lost
@@ -184,6 +190,8 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
         if sup.dut_stderr_tail:
             text += f"; its stderr: {sup.dut_stderr_tail}"
         return error("dut_exit_code", text)
+    if sup.recording_problem:
+        return error("recording_incomplete", sup.recording_problem)
     failed = [m for m in measurements if m.outcome == "fail"]
     if failed:
         parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" for m in failed]

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from hil_shared.errors import ConfigError
+from hil_shared.rundir import MAX_DOCUMENT_DEPTH, nesting_problem
 
 _TYPES = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
 
@@ -216,11 +217,13 @@ def read_toml(path: str | os.PathLike) -> dict[str, Any]:
         if st.st_size > MAX_TOML_BYTES:
             raise ConfigError(f"{p}: {st.st_size} bytes; a TOML file here may have at most {MAX_TOML_BYTES}")
         with p.open("rb") as fh:
-            return tomllib.load(fh)
+            table = tomllib.load(fh)
     except FileNotFoundError as err:
         raise ConfigError(f"{p}: file not found") from err
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{p}: not valid TOML: {err}") from err
+    except RecursionError:
+        raise ConfigError(f"{p}: nested more than {MAX_DOCUMENT_DEPTH} levels deep") from None
     except UnicodeDecodeError as err:
         line = raw_line_of(p, err.start)
         raise ConfigError(f"{p}: not UTF-8 (byte 0x{err.object[err.start]:02x} at offset {err.start}, line {line}); "
@@ -229,6 +232,10 @@ def read_toml(path: str | os.PathLike) -> dict[str, Any]:
         raise ConfigError(f"{p}: is a directory, not a TOML file") from None
     except OSError as err:
         raise ConfigError(f"{p}: cannot be read: {err}") from err
+    problem = nesting_problem(table)
+    if problem is not None:
+        raise ConfigError(f"{p}: {problem}")
+    return table
 
 
 def raw_line_of(path: Path, offset: int) -> int:

@@ -37,6 +37,12 @@ RESULT_FORMAT = "hil.result/2"
 
 OUTCOMES = ("pass", "fail", "error")
 
+#: a frame counter (a count, a figure or nothing)
+Count = int | float | None
+#: one side's frame counts: totals, ``by_message`` (name -> counters), ``other`` (counters): checked to the leaf,
+#: so a report whose counters are of the wrong type is dropped and named, never trusted
+FrameCounts = dict[str, Count | dict[str, Count | dict[str, Count]]]
+
 
 #: distributions whose versions every document records
 VERSIONED_DISTRIBUTIONS = (
@@ -161,7 +167,7 @@ class EmulatorSummary(Document):
     force_demand_N: float | None = None
     timing: EmulatorTiming | None = None
     final_commands_V: dict[str, float] = field(default_factory=dict)
-    frames: dict[str, Any] | None = None
+    frames: FrameCounts | None = None
     actuators: dict[str, int] | None = None
     pressure_min_Pa: float | None = None
     pressure_max_Pa: float | None = None
@@ -224,8 +230,8 @@ class DutReport(Document):
     fault: dict[str, Any] | None = None
     plant: dict[str, Any] | None = None
     steps: dict[str, Any] | None = None
-    frames: dict[str, Any] | None = None
-    timing: dict[str, Any] | None = None
+    frames: FrameCounts | None = None
+    timing: dict[str, Count] | None = None
     period_s: float | None = None
     firmware: dict[str, Any] | None = None
     bus: str | None = None
@@ -258,24 +264,19 @@ class DutReport(Document):
 
 
 def last_json_line(path: str | Path, max_bytes: int = 1 << 20) -> dict | None:
-    """The last line of a text file that parses as a JSON object (a DUT that prints its report)."""
-    import json
-    import os
+    """The last line of a text file that parses as a JSON object (a DUT that prints its report).
 
-    try:
-        with open(path, "rb") as fh:
-            size = os.fstat(fh.fileno()).st_size
-            fh.seek(max(0, size - max_bytes))
-            lines = fh.read().decode("utf-8", errors="replace").splitlines()
-    except OSError:
+    Reads at most the last ``max_bytes`` of a regular file (no symlink followed), each line
+    through :func:`~hil_shared.rundir.parse_json_bounded` (size, nesting)."""
+    from hil_shared.rundir import parse_json_bounded, read_tail
+
+    raw = read_tail(path, max_bytes)
+    if raw is None:
         return None
-    for line in reversed(lines):
+    for line in reversed(raw.splitlines()):
         line = line.strip()
-        if line.startswith("{"):
-            try:
-                data = json.loads(line)
-            except ValueError:
-                continue
+        if line.startswith(b"{"):
+            data, _ = parse_json_bounded(line, "stdout")
             if isinstance(data, dict):
                 return data
     return None
@@ -368,6 +369,10 @@ class RunResult(Document):
     notes: list[str] = field(default_factory=list)
     versions: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
+    #: SHA-256 of each document the harness wrote or was told over a private channel (``docs/security.md``)
+    documents: dict[str, str] = field(default_factory=dict)
+    #: the harness's documents found changed on disk at the end of the run (replaced by the harness's copy)
+    tampered: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.outcome not in OUTCOMES:

@@ -35,6 +35,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -91,15 +92,12 @@ def exit_text(status: int | None) -> str:
 
 def tail(path: str | os.PathLike | None, n: int = 3, max_bytes: int = 65536) -> str:
     """The last ``n`` non-empty lines of a text file, joined with `` | `` ('' if unreadable)."""
-    if path is None:
+    from hil_shared.rundir import read_tail
+
+    raw = read_tail(path, max_bytes) if path is not None else None
+    if raw is None:
         return ""
-    try:
-        with open(path, "rb") as fh:
-            size = os.fstat(fh.fileno()).st_size
-            fh.seek(max(0, size - max_bytes))
-            text = fh.read().decode("utf-8", errors="replace")
-    except OSError:
-        return ""
+    text = raw.decode("utf-8", errors="replace")
     lines = [ln for ln in text.splitlines() if ln.strip()]
     return " | ".join(lines[-n:])
 
@@ -204,7 +202,8 @@ class ManagedProcess:
     def __init__(self, argv: Sequence[str], *, name: str, env: Mapping[str, str] | None = None,
                  stdout: str | os.PathLike | None = None, stderr: str | os.PathLike | None = None,
                  pipe_stdout: bool = False, cwd: str | os.PathLike | None = None,
-                 death_signal: int | None = signal.SIGKILL, leader_first: bool = False) -> None:
+                 death_signal: int | None = signal.SIGKILL, leader_first: bool = False,
+                 stdin_data: bytes | None = None) -> None:
         if isinstance(argv, (str, bytes)) or not argv or not all(isinstance(a, str) for a in argv):
             raise HilError(f"{name}: argv must be a non-empty list of strings, got {argv!r}")
         self.argv = list(argv)
@@ -216,6 +215,8 @@ class ManagedProcess:
         self.cwd = cwd
         self.death_signal = death_signal
         self.leader_first = leader_first
+        #: bytes fed to the child's stdin through a pipe (then closed): a channel no other process holds
+        self.stdin_data = stdin_data
         self.token = secrets.token_hex(8)
         self.proc: subprocess.Popen | None = None
         self.started_at: str | None = None
@@ -249,7 +250,8 @@ class ManagedProcess:
         sig = int(self.death_signal or 0)
         argv = [sys.executable, "-I", "-S", "-c", _SHIM, str(sig), str(os.getpid()), str(w_fd), *self.argv]
         try:
-            self.proc = subprocess.Popen(argv, env=full_env, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
+            stdin = subprocess.DEVNULL if self.stdin_data is None else subprocess.PIPE
+            self.proc = subprocess.Popen(argv, env=full_env, stdin=stdin, stdout=out, stderr=err,
                                          cwd=self.cwd, start_new_session=True, close_fds=True, pass_fds=(w_fd,))
         except OSError as e:
             os.close(r_fd)
@@ -264,7 +266,20 @@ class ManagedProcess:
             self._close_files()
             self.ended_at = now_iso()
             raise HilError(f"cannot start {self.name} {self.argv[0]!r} (argv {self.argv}): {failure}")
+        if self.stdin_data is not None:
+            threading.Thread(target=self._feed_stdin, name=f"{self.name}-stdin", daemon=True).start()
         return self
+
+    def _feed_stdin(self) -> None:
+        try:
+            self.proc.stdin.write(self.stdin_data)
+        except (OSError, ValueError):
+            pass  # it ended (or closed stdin) before reading: its exit says why
+        finally:
+            try:
+                self.proc.stdin.close()
+            except (OSError, ValueError):
+                pass
 
     def _exec_result(self, r_fd: int) -> str | None:
         """None once the shim has exec'd the program (the pipe closed empty), else why the exec failed."""
@@ -291,7 +306,9 @@ class ManagedProcess:
     def _open(self, path: Path | None):
         if path is None:
             return None
-        fh = open(path, "wb")
+        from hil_shared.rundir import create_new
+
+        fh = os.fdopen(create_new(path), "wb")
         self._files.append(fh)
         return fh
 

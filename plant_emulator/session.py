@@ -271,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--run-dir", default=argparse.SUPPRESS, metavar="DIR",
                     help="write emulator.json and recording.mcap here")
     ap.add_argument("--progress", action="store_true", default=False, help="JSON progress lines on stdout (~10 Hz)")
+    ap.add_argument("--summary-stdout", action="store_true", default=False,
+                    help="also print the summary as one marked line on stdout (the harness's private channel; "
+                         "--spec - reads the spec from stdin)")
     settings.add_arguments(ap, RunSettings, scope="emulator")
     return ap
 
@@ -281,9 +284,10 @@ def parse(argv: Sequence[str] | None) -> tuple[EmulatorSpec, RunSettings, str | 
     given = vars(ns)
     run_dir = given.pop("run_dir", None)
     progress = given.pop("progress", False)
+    given.pop("summary_stdout", None)
     spec_path = given.pop("spec", None)
     if spec_path is not None:
-        spec = EmulatorSpec.load(spec_path)
+        spec = _load_spec(spec_path)
         run_dir = run_dir or spec.run_dir or None
         s = settings.load(RunSettings, file_values=spec.settings, args=ns, use_env=False, where=str(spec_path))
         if any(k in given for k in ("condition", "conditions_file", "duration_s", "seed")) or ns_has_faults(given):
@@ -295,19 +299,46 @@ def parse(argv: Sequence[str] | None) -> tuple[EmulatorSpec, RunSettings, str | 
     return spec_from_settings(s, run_dir, progress), s, run_dir
 
 
+def _load_spec(spec_path: str) -> EmulatorSpec:
+    """The spec from its file, or from stdin (``-``: the harness's pipe, which no DUT can reach)."""
+    from hil_shared.channel import SPEC_FROM_STDIN, read_spec
+
+    if spec_path != SPEC_FROM_STDIN:
+        return EmulatorSpec.load(spec_path)
+    data, problem = read_spec()
+    if problem is not None:
+        raise ConfigError(problem)
+    return EmulatorSpec.parse(data, "spec (stdin)")
+
+
+def _publish(run_dir, summary: EmulatorSummary, to_stdout: bool) -> None:
+    """The summary as the marked line on stdout for the harness (which publishes ``emulator.json`` itself, from
+    that copy, once the DUT is gone), else to ``RUN_DIR/emulator.json``."""
+    if to_stdout:
+        from hil_shared.channel import summary_line
+
+        try:
+            sys.stdout.flush()
+            sys.stdout.buffer.write(summary_line(summary.to_json()))
+            sys.stdout.buffer.flush()
+        except (OSError, ValueError) as err:
+            print(f"plant_emulator: cannot print the summary: {err}", file=sys.stderr)
+    elif run_dir:
+        try:
+            Path(run_dir).mkdir(parents=True, exist_ok=True)
+            summary.write(rundir.RunDir(run_dir).emulator_summary)
+        except OSError as err:
+            print(f"plant_emulator: cannot write {rundir.EMULATOR_SUMMARY} in {run_dir}: {err}", file=sys.stderr)
+
+
 def ns_has_faults(given: dict) -> bool:
     return "faults" in given
 
 
-def _failure_summary(run_dir, code: str, text: str, t_start: float, tb: str | None = None) -> None:
-    if not run_dir:
-        return
-    try:
-        Path(run_dir).mkdir(parents=True, exist_ok=True)
-        EmulatorSummary(ok=False, error={"code": code, "text": text, "traceback": tb}, wall_s=time.time() - t_start,
-                        pid=os.getpid()).write(rundir.RunDir(run_dir).emulator_summary)
-    except OSError as err:
-        print(f"plant_emulator: cannot write {rundir.EMULATOR_SUMMARY} in {run_dir}: {err}", file=sys.stderr)
+def _failure_summary(run_dir, code: str, text: str, t_start: float, tb: str | None = None,
+                     to_stdout: bool = False) -> None:
+    _publish(run_dir, EmulatorSummary(ok=False, error={"code": code, "text": text, "traceback": tb},
+                                      wall_s=time.time() - t_start, pid=os.getpid()), to_stdout)
 
 
 def _run_dir_from_argv(argv: Sequence[str]) -> str | None:
@@ -319,7 +350,7 @@ def _run_dir_from_argv(argv: Sequence[str]) -> str | None:
         if a.startswith("--run-dir="):
             return a.split("=", 1)[1]
     for i, a in enumerate(argv):
-        if a == "--spec" and i + 1 < len(argv):
+        if a == "--spec" and i + 1 < len(argv) and argv[i + 1] != "-":
             data, _ = rundir.read_json_bounded(argv[i + 1])
             value = data.get("run_dir") if isinstance(data, dict) else None
             return str(value) if value else None
@@ -331,15 +362,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     run_dir = None
     t_start = time.time()
+    out = "--summary-stdout" in argv  # the harness's channel: every summary goes there too
     try:
         spec, s, run_dir = parse(argv)
         prep = prepare(spec, s)
     except ConfigError as err:
         print(f"plant_emulator: configuration error: {err}", file=sys.stderr)
-        _failure_summary(run_dir or _run_dir_from_argv(argv), "config_error", str(err), t_start)
+        _failure_summary(run_dir or _run_dir_from_argv(argv), "config_error", str(err), t_start, to_stdout=out)
         return EXIT_CONFIG
     except KeyboardInterrupt:
-        _failure_summary(run_dir, "operator_stop", "interrupted before the run started", t_start)
+        _failure_summary(run_dir, "operator_stop", "interrupted before the run started", t_start, to_stdout=out)
         return EXIT_INTERRUPTED
     from plant_emulator.loop import StopRequest
 
@@ -349,16 +381,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             code, summary = run(prep, stop_request)
     except ConfigError as err:  # e.g. a fault value the plant rejects
         print(f"plant_emulator: configuration error: {err}", file=sys.stderr)
-        _failure_summary(run_dir, "config_error", str(err), t_start)
+        _failure_summary(run_dir, "config_error", str(err), t_start, to_stdout=out)
         return EXIT_CONFIG
     except BaseException as err:  # noqa: BLE001 - always leave an emulator.json behind
         tb = traceback.format_exc()
         print(f"plant_emulator: internal error: {err!r}\n{tb}", file=sys.stderr)
-        _failure_summary(run_dir, "internal_error", f"{type(err).__name__}: {err}", t_start, tb)
+        _failure_summary(run_dir, "internal_error", f"{type(err).__name__}: {err}", t_start, tb, to_stdout=out)
         return EXIT_INTERRUPTED if isinstance(err, KeyboardInterrupt) else EXIT_INTERNAL
-    if run_dir:
-        Path(run_dir).mkdir(parents=True, exist_ok=True)
-        summary.write(rundir.RunDir(run_dir).emulator_summary)
+    _publish(run_dir, summary, out)
     if code != EXIT_OK:
         print(f"plant_emulator: run ended early: {summary.stop_code}: {summary.stop_text}", file=sys.stderr)
     return code

@@ -16,14 +16,13 @@ run directory holds ``result.json`` and ``recording.mcap``.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from hil_shared.errors import ConfigError
-from hil_shared.rundir import RunDir
+from hil_shared.rundir import RunDir, read_json_bounded
 
 #: the campaign's table in its output directory (written by ``hil campaign paper``)
 CAMPAIGN_TABLE = "paper_table.json"
@@ -89,10 +88,9 @@ def load_campaign(results: str | os.PathLike | dict, base_dir: str | os.PathLike
             source = source / CAMPAIGN_TABLE
             if not source.is_file():
                 raise ConfigError(f"{source.parent}: no {CAMPAIGN_TABLE} (not a campaign directory)")
-        try:
-            doc = json.loads(source.read_text())
-        except (OSError, ValueError) as err:
-            raise ConfigError(f"campaign results {str(source)!r} cannot be read: {err}") from err
+        doc, problem = read_json_bounded(source)
+        if problem is not None:
+            raise ConfigError(f"campaign results {str(source)!r} cannot be read: {problem}")
         base = Path(base_dir) if base_dir is not None else source.parent
     if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list):
         raise ConfigError(f"campaign results {str(source or '<dict>')!r}: expected an object with a 'rows' list")
@@ -109,15 +107,13 @@ def load_campaign(results: str | os.PathLike | dict, base_dir: str | os.PathLike
         row = Row(data=raw, run_dir=run_dir)
         if run_dir is not None and run_dir.is_dir():
             rj = RunDir(run_dir).result
-            try:
-                row.result = json.loads(rj.read_text())
-                if not isinstance(row.result, dict):
-                    row.problems.append(f"{rj.name} is not a JSON object ({type(row.result).__name__})")
-                    row.result = None
-            except FileNotFoundError:
-                row.problems.append(f"no {rj.name} in {run_dir}")
-            except (OSError, ValueError) as err:
-                row.problems.append(f"{rj.name} unreadable: {err}")
+            row.result, problem = read_json_bounded(rj)
+            if problem is not None:
+                row.problems.append(f"no {rj.name} in {run_dir}" if problem.endswith(": missing")
+                                    else f"{rj.name} unreadable: {problem}")
+            elif not isinstance(row.result, dict):
+                row.problems.append(f"{rj.name} is not a JSON object ({type(row.result).__name__})")
+                row.result = None
             if not RunDir(run_dir).recording.is_file():
                 row.problems.append(f"no {RunDir(run_dir).recording.name} in {run_dir}")
         rows.append(row)

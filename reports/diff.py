@@ -125,6 +125,8 @@ class RunDiff:
     max_force_difference_N: float | None = None
     traces_compared: bool = False
     files: dict[str, str] = field(default_factory=dict)
+    #: recordings that could not be compared whole (unreadable, truncated): ``hil diff`` exits 3 on any
+    recording_problems: list[str] = field(default_factory=list)
 
     @property
     def outcome_worse(self) -> bool:
@@ -140,7 +142,8 @@ class RunDiff:
 
     @property
     def empty(self) -> bool:
-        return (self.outcome_a == self.outcome_b and not self.changed_metrics and self.diverged_at_s is None)
+        return (self.outcome_a == self.outcome_b and not self.changed_metrics and self.diverged_at_s is None
+                and not self.recording_problems)
 
     def as_dict(self) -> dict:
         return {"format": "hil.run_diff/1", "run_a": self.run_a, "run_b": self.run_b,
@@ -152,11 +155,12 @@ class RunDiff:
                 "metrics": [{"name": m.name, "unit": m.unit, "a": m.a, "b": m.b, "delta": m.delta,
                              "delta_pct": m.delta_pct, "verdict_a": m.verdict_a, "verdict_b": m.verdict_b,
                              "changed": m.changed, "worse": m.worse, "band": m.band} for m in self.metrics],
-                "files": self.files}
+                "files": self.files, "recording_problems": self.recording_problems}
 
     def lines(self) -> list[str]:
         """The diff as text (what ``hil diff`` prints)."""
         out = [f"A: {self.run_a}", f"B: {self.run_b}"]
+        out += [f"recording not compared whole: {p}" for p in self.recording_problems]
         if self.condition_a != self.condition_b:
             out.append(f"note: different conditions ({self.condition_a} vs {self.condition_b})")
         if self.empty:
@@ -233,7 +237,8 @@ def diff_runs(run_a: str | os.PathLike, run_b: str | os.PathLike, *, tolerance_N
     d = RunDiff(run_a=str(ra.run_dir), run_b=str(rb.run_dir), condition_a=ra.condition, condition_b=rb.condition,
                 outcome_a=ra.outcome, outcome_b=rb.outcome, reason_b=rb.reason, metrics=metrics,
                 settings_changed=settings_diff(ra, rb), tolerance_N=tolerance_N)
-    sa, sb = _series(RunDir(run_a)), _series(RunDir(run_b))
+    (sa, pa), (sb, pb) = _series(RunDir(run_a)), _series(RunDir(run_b))
+    d.recording_problems = [f"{side}: {p}" for side, p in (("A", pa), ("B", pb)) if p]
     if sa is not None and sb is not None:
         import numpy as np
 
@@ -251,11 +256,13 @@ def _series(rd):
     from reports.run_series import run_series
 
     if not rd.recording.is_file():
-        return None
+        return None, None
     try:
-        return run_series(read_recording(rd.recording))
-    except HilError:
-        return None
+        rec = read_recording(rd.recording)
+    except HilError as err:
+        return None, f"{rd.recording} cannot be read: {err}"
+    problem = f"{rd.recording} is truncated: {rec.truncation}" if rec.truncated else None
+    return run_series(rec), problem
 
 
 def diff_figure(run_a: str | os.PathLike, run_b: str | os.PathLike, d: RunDiff, out_png: Path,
@@ -264,7 +271,7 @@ def diff_figure(run_a: str | os.PathLike, run_b: str | os.PathLike, d: RunDiff, 
     from hil_shared.rundir import RunDir
     from reports.run_plots import pyplot, shade_window, thin
 
-    sa, sb = _series(RunDir(run_a)), _series(RunDir(run_b))
+    (sa, _), (sb, _) = _series(RunDir(run_a)), _series(RunDir(run_b))
     if sa is None or sb is None:
         return None
     import numpy as np

@@ -88,7 +88,7 @@ def run_against_reference_pid(tmp_path, tmp_path_factory, what: str, *dut_cmd: s
     ours, theirs = force_errors(result), force_errors(ref)
     print(f"\ntable1-1 lockstep force errors max/mean/rms, N: {what} {ours}, Python PID {theirs}")
     assert_agrees_within(ours, theirs, rel, f"{what} vs Python PID")
-    return result, json.loads((run_dir / "dut_report.json").read_text())
+    return result, json.loads((run_dir / "dut" / "dut_report.json").read_text())
 
 
 def multicast_listener(group: str, port: int) -> socket.socket:

@@ -45,16 +45,17 @@ def test_process_gets_the_bus_and_run_through_env_and_captures_output(tmp_path, 
     a = ProcessAdapter([PY, "-c", code], period_s=0.002)
     a.start(bus, tmp_path)
     assert a.wait(30) == 0
-    env = json.loads((tmp_path / "dut.stdout").read_text())
+    env = json.loads((tmp_path / "dut" / "dut.stdout").read_text())
     assert env["HIL_CAN_INTERFACE"] == "udp_multicast"
     assert env["HIL_CAN_CHANNEL"] == bus.channel
     assert env["HIL_CAN_PORT"] == str(bus.port)
     assert env["HIL_CAN_BITRATE"] == "1000000"
     assert env["HIL_PERIOD_S"] == "0.002"
-    assert env["HIL_RUN_DIR"] == str(tmp_path)
-    assert env["HIL_DUT_REPORT"] == str(tmp_path / "dut_report.json")
+    # the DUT is told of its own directory in the run, never of the run directory itself
+    assert env["HIL_RUN_DIR"] == env["HIL_DUT_DIR"] == str(tmp_path / "dut")
+    assert env["HIL_DUT_REPORT"] == str(tmp_path / "dut" / "dut_report.json")
     assert Path(env["HIL_DBC"]).name == "pcds.dbc" and Path(env["HIL_DBC"]).exists()
-    assert (tmp_path / "dut.stderr").read_text().strip() == "to stderr"
+    assert (tmp_path / "dut" / "dut.stderr").read_text().strip() == "to stderr"
     info = a.info()
     assert info["exit_code"] == 0 and info["signal"] is None and info["pid"] != os.getpid()
     assert info["argv"][0] == PY and info["stopped_by_harness"] is False
@@ -64,13 +65,13 @@ def test_argv_runs_without_a_shell(tmp_path, bus):
     a = ProcessAdapter([PY, "-c", "import sys; print(sys.argv[1:])", "$HOME; echo hacked", "*"])
     a.start(bus, tmp_path)
     assert a.wait(30) == 0
-    assert (tmp_path / "dut.stdout").read_text().strip() == "['$HOME; echo hacked', '*']"
+    assert (tmp_path / "dut" / "dut.stdout").read_text().strip() == "['$HOME; echo hacked', '*']"
 
 
 def test_stop_sends_sigterm_and_is_safe_twice(tmp_path, bus):
     a = ProcessAdapter(SLEEPS)
     a.start(bus, tmp_path)
-    _wait_for_line(tmp_path / "dut.stdout", a)
+    _wait_for_line(tmp_path / "dut" / "dut.stdout", a)
     assert a.running
     assert a.stop(timeout_s=10) == -signal.SIGTERM
     assert a.stop(timeout_s=10) == -signal.SIGTERM
@@ -82,7 +83,7 @@ def test_stop_sends_sigterm_and_is_safe_twice(tmp_path, bus):
 def test_stop_kills_a_program_that_ignores_sigterm_after_the_timeout(tmp_path, bus):
     a = ProcessAdapter(IGNORES_SIGTERM)
     a.start(bus, tmp_path)
-    _wait_for_line(tmp_path / "dut.stdout", a)
+    _wait_for_line(tmp_path / "dut" / "dut.stdout", a)
     assert a.stop(timeout_s=0.3) == -signal.SIGKILL
     assert a.info()["signal"] == signal.SIGKILL
 
@@ -90,7 +91,7 @@ def test_stop_kills_a_program_that_ignores_sigterm_after_the_timeout(tmp_path, b
 def test_context_manager_stops_the_process(tmp_path, bus):
     with ProcessAdapter(SLEEPS) as a:
         a.start(bus, tmp_path)
-        _wait_for_line(tmp_path / "dut.stdout", a)
+        _wait_for_line(tmp_path / "dut" / "dut.stdout", a)
     assert a.poll() == -signal.SIGTERM
 
 

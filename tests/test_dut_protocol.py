@@ -34,7 +34,7 @@ def rig(tmp_path):
         a = ProcessAdapter(reference_argv() + list(extra))
         a.start(bus, tmp_path)
         adapters.append(a)
-        assert plant.wait_ready(60.0), (tmp_path / "dut.stderr").read_text()
+        assert plant.wait_ready(60.0), (tmp_path / "dut" / "dut.stderr").read_text()
         return a
 
     yield plant, start, tmp_path
@@ -44,7 +44,7 @@ def rig(tmp_path):
 
 
 def _report(tmp_path):
-    return json.loads((tmp_path / "dut_report.json").read_text())
+    return json.loads((tmp_path / "dut" / "dut_report.json").read_text())
 
 
 def _step(plant, n, **kw):
@@ -152,7 +152,7 @@ def test_dut_without_bus_channel_is_a_config_error(tmp_path):
     # an interface without a channel: BusConfig.to_env would refuse, so give the env by hand
     a.start(BusConfig().resolved(), tmp_path, env={"HIL_CAN_CHANNEL": ""})
     assert a.wait(60.0) == 2
-    assert "HIL_CAN_CHANNEL" in (tmp_path / "dut.stderr").read_text()
+    assert "HIL_CAN_CHANNEL" in (tmp_path / "dut" / "dut.stderr").read_text()
     assert _report(tmp_path)["exit_reason"] == "config_error"
 
 
@@ -160,4 +160,4 @@ def test_bad_nominal_override_is_a_config_error_naming_the_key(tmp_path):
     a = ProcessAdapter(reference_argv(ReferenceOptions(nominal_set={"load.nope": 1.0})))
     a.start(BusConfig().resolved(), tmp_path)
     assert a.wait(60.0) == 2
-    assert "load.nope" in (tmp_path / "dut.stderr").read_text()
+    assert "load.nope" in (tmp_path / "dut" / "dut.stderr").read_text()

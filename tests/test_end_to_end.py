@@ -60,7 +60,8 @@ def test_lockstep_pid_run_answers_every_step_and_tracks_the_force(tmp_path):
     assert r["dut"]["exit_code"] == 0 and r["dut"]["report"]["exit_reason"] == "plant_finished"
     judged = {m["name"]: m for m in r["measurements"] if m["limit"] is not None}
     assert judged["safe_stop"]["value"] == 0 and all(m["outcome"] == "pass" for m in judged.values())
-    for name in ("recording.mcap", "emulator.json", "dut.stdout", "dut.stderr", "spec.json", "dut_report.json"):
+    for name in ("recording.mcap", "emulator.json", "dut/dut.stdout", "dut/dut.stderr", "spec.json",
+                 "dut/dut_report.json"):
         assert r["files"][name] == name and (run_dir / name).exists(), name
     assert r["versions"]["numpy"] and r["versions"]["python"]
 

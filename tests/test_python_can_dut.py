@@ -71,7 +71,7 @@ def test_a_dut_that_only_calls_can_bus_runs_table1_1_to_the_end(tmp_path):
     assert code == 0, result.get("reason")
     assert passed(result)
     assert result["steps"]["done"] == result["steps"]["planned"] == 7000
-    report = json.loads((run_dir / "dut_report.json").read_text())
+    report = json.loads((run_dir / "dut" / "dut_report.json").read_text())
     assert report["exit_reason"] == "plant_finished" and report["steps"]["answered"] == 7000
     config = report["python_can_config"]  # what the DUT was told, both ways: the same bus
     assert config["CAN_INTERFACE"] == "udp_multicast"

@@ -28,6 +28,7 @@ TABLES = (RunSettings, BusConfig, DutChoice, ReferenceOptions, RuntimeOptions, C
           ExecutorSettings, TrendsSettings, DiffSettings, ReportSettings)
 #: CLI flags that are presentation, not settings (they change what is printed, not what runs)
 PRESENTATION = {"-h", "--help", "--quiet", "-q", "--json", "--version", "--progress", "--spec", "--run-dir",
+                "--summary-stdout",
                 "-o"}
 
 

@@ -67,7 +67,7 @@ def _slow_emulator(monkeypatch, **env: str) -> None:
     for k, v in env.items():
         monkeypatch.setenv(k, v)
     monkeypatch.setattr(processes, "emulator_argv",
-                        lambda spec: [PY, str(HERE / "slow_emulator.py"), "--spec", str(spec), "--progress"])
+                        lambda: [PY, str(HERE / "slow_emulator.py"), "--spec", "-", "--progress", "--summary-stdout"])
 
 
 # -- the harness waits for the emulator's own completion, bounded only by the run's wall time ---------------
@@ -136,7 +136,7 @@ def test_a_launcher_that_exits_while_its_child_runs_the_dut_is_judged_on_what_th
     assert r.steps.answered == r.steps.done == 2000
     [note] = [n for n in r.notes if "while processes it started run on" in n]
     assert f"pid {r.dut.pid}" in note and "exit code 0" in note
-    launched = int((Path(r.run_dir) / "dut.stdout").read_text().split("launched ")[1].split()[0])
+    launched = int((Path(r.run_dir) / "dut" / "dut.stdout").read_text().split("launched ")[1].split()[0])
     assert _wait_gone([launched], 10.0) == []
 
 

@@ -47,7 +47,7 @@ def environment() -> str:
     from dut_adapters.runtime.options import RuntimeOptions
     from hil_shared import settings
     from hil_shared.bus import PYTHON_CAN_ENV_CHANNEL, PYTHON_CAN_ENV_CONFIG, PYTHON_CAN_ENV_INTERFACE, BusConfig
-    from hil_shared.rundir import ENV_RUN_DIR
+    from hil_shared.rundir import ENV_DUT_DIR, ENV_RUN_DIR
     from hil_shared.run_settings import RunSettings
 
     bus = BusConfig(channel=EXAMPLE_GROUP, port=EXAMPLE_PORT, options={})
@@ -57,7 +57,9 @@ def environment() -> str:
         for s in settings.settings_of(cls):
             if s.env:
                 meaning.setdefault(s.env, s.key.description + (f" [{s.key.unit}]" if s.key.unit else ""))
-    meaning[ENV_RUN_DIR] = "the run directory (the DUT may write files there)"
+    meaning[ENV_RUN_DIR] = ("the DUT's own directory in the run (`RUN/dut`): its report, its output, its scratch; "
+                            "the only place a DUT may write")
+    meaning[ENV_DUT_DIR] = f"the same directory as `{ENV_RUN_DIR}`, by its explicit name"
     meaning[PYTHON_CAN_ENV_INTERFACE] = "python-can's own variable: the same interface"
     meaning[PYTHON_CAN_ENV_CHANNEL] = "python-can's own variable: the same channel"
     meaning[PYTHON_CAN_ENV_CONFIG] = ("python-can's own variable: JSON of the other keyword arguments "

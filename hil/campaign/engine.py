@@ -27,6 +27,17 @@ if TYPE_CHECKING:
     from hil.campaign.executors import Executor
 
 
+#: the reason code of a cell the campaign never started (it was stopped first)
+NOT_RUN = "not_run"
+#: reasons of cells whose outcome says nothing about the firmware: an operator stop, or never started
+STOPPED_REASONS = ("operator_stop", NOT_RUN)
+
+
+def stopped(reason: str | None) -> bool:
+    """True for a cell the operator stopped, or one the stopped campaign never started."""
+    return isinstance(reason, str) and reason.split(":", 1)[0] in STOPPED_REASONS
+
+
 @dataclass(frozen=True)
 class CellSpec:
     """One cell to run: the request plus the labels the table uses."""
@@ -146,15 +157,35 @@ def run_cells(cells: Sequence[CellSpec], jobs: int = 1, progress: Progress | Non
         cells = [dataclasses.replace(c, request=dataclasses.replace(
             c.request, dut=dataclasses.replace(c.request.dut, dut_poll=False))) if c.request.dut.dut_poll is None
             else c for c in cells]
-    for i, got in executor.run(cells, runner):
-        if not isinstance(got, CellRun):
+    outcomes = executor.run(cells, runner)
+    throw = False  # a signal that came while the engine itself was busy goes to the executor, which stops
+    while True:
+        try:
+            i, got = outcomes.throw(KeyboardInterrupt) if throw else next(outcomes)
+        except StopIteration:
+            break
+        except KeyboardInterrupt:  # the executor could not wind down: what has not come is not run
+            break
+        throw = False
+        if got is None:  # the campaign was stopped before this cell started
+            got = not_run(cells[i])
+        elif not isinstance(got, CellRun):
             c = cells[i]
             err = got if isinstance(got, BaseException) else TypeError(f"executor returned {type(got).__name__}")
             got = CellRun(c.condition, c.controller, "error", f"worker error: {type(err).__name__}: {err}",
                           variant=c.variant)
         out[i] = got
-        finished(i, got)
-    return out  # type: ignore[return-value]
+        try:
+            finished(i, got)
+        except KeyboardInterrupt:
+            throw = True
+    return [c if c is not None else not_run(cells[i]) for i, c in enumerate(out)]
+
+
+def not_run(c: CellSpec) -> CellRun:
+    """The row of a cell the stopped campaign never started."""
+    return CellRun(c.condition, c.controller, "error", f"{NOT_RUN}: the campaign was stopped (SIGINT/SIGTERM) "
+                   f"before this cell started", variant=c.variant)
 
 
 def _fmt(v: Any, nd: int = 1) -> str:

@@ -123,30 +123,123 @@ class LocalExecutor(Executor):
         return f"local, {self.jobs} at a time"
 
     def run(self, cells: Sequence["CellSpec"], runner: Runner) -> Iterator[Outcome]:
+        """Every cell's outcome; after the first SIGINT/SIGTERM (or a cell that came back interrupted) the queue
+        stops: running cells end as operator stops, the rest are yielded as ``None`` (not run)."""
         if self.jobs <= 1 or len(cells) <= 1:
-            for i, c in enumerate(cells):
-                try:
-                    yield i, runner(c)
-                except Exception as err:  # noqa: BLE001 - the engine turns it into an error cell
-                    yield i, err
-            return
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+            yield from self._inline(cells, runner)
+        else:
+            yield from self._pool(cells, runner)
 
-        from hil_shared.process import end_with_parent
+    @staticmethod
+    def _inline(cells: Sequence["CellSpec"], runner: Runner) -> Iterator[Outcome]:
+        from hil.campaign import stop
+
+        stopped = False
+        for i, c in enumerate(cells):
+            if stopped or stop.requested():
+                yield i, None
+                continue
+            try:
+                got = runner(c)
+            except KeyboardInterrupt:
+                stopped, got = True, None
+            except Exception as err:  # noqa: BLE001 - the engine turns it into an error cell
+                got = err
+            stopped = stopped or interrupted(got)
+            if stopped:
+                stop.request()
+            yield i, got
+
+    def _pool(self, cells: Sequence["CellSpec"], runner: Runner) -> Iterator[Outcome]:
+        import multiprocessing
+        from concurrent.futures import CancelledError, ProcessPoolExecutor, as_completed
+
+        ctx = multiprocessing.get_context("spawn")
+        stop, pids = ctx.Event(), ctx.SimpleQueue()
+
+        def outcome(fut):
+            try:
+                return fut.result()
+            except CancelledError:
+                return None
+            except Exception as err:  # noqa: BLE001
+                return None if stop.is_set() else err
 
         # a worker ends with the campaign (killed or SIGTERM'd): SIGKILL, since a run in the worker would take a
         # SIGTERM as an operator stop and go on to the next cell; the run's emulator (SIGTERM: its recording is
         # closed) and DUT end with the worker in turn
-        with ProcessPoolExecutor(max_workers=min(self.jobs, len(cells)), initializer=end_with_parent,
-                                 initargs=(signal.SIGKILL,),
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(runner, c): i for i, c in enumerate(cells)}
-            for fut in as_completed(futures):
-                try:
-                    yield futures[fut], fut.result()
-                except Exception as err:  # noqa: BLE001
-                    yield futures[fut], err
+        with ProcessPoolExecutor(max_workers=min(self.jobs, len(cells)), initializer=_worker_init,
+                                 initargs=(stop, pids), mp_context=ctx) as pool:
+            futures = {pool.submit(_unless_stopped, runner, c): i for i, c in enumerate(cells)}
+            pending = set(futures)
+            try:
+                for fut in as_completed(futures):
+                    pending.discard(fut)
+                    got = outcome(fut)
+                    yield futures[fut], got
+                    if interrupted(got):  # a worker's run took the signal first (Ctrl-C reaches the whole group)
+                        raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                from hil.campaign import stop as campaign_stop
+
+                campaign_stop.request()
+                with _signals_counted():
+                    stop.set()  # queued cells are not started; running ones are stopped as by Ctrl-C
+                    while not pids.empty():
+                        try:
+                            os.kill(pids.get(), signal.SIGINT)
+                        except ProcessLookupError:
+                            pass
+                    for fut in pending:
+                        fut.cancel()
+                    for fut in as_completed(pending):
+                        yield futures[fut], outcome(fut)
+
+
+#: set in each pool worker (:func:`_worker_init`): the campaign asked its queue to stop
+_STOP: Any = None
+
+
+def _worker_init(stop, pids) -> None:
+    """A pool worker: dies with the campaign, ignores SIGINT between cells (a run takes it during a cell), says
+    its pid so that the campaign can stop its run, and knows the campaign's stop flag."""
+    global _STOP
+    from hil_shared.process import end_with_parent
+
+    end_with_parent(signal.SIGKILL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _STOP = stop
+    pids.put(os.getpid())
+
+
+def _unless_stopped(runner: Runner, cell: "CellSpec"):
+    """Run ``cell`` unless the campaign's queue was stopped (then None: not run)."""
+    if _STOP is not None and _STOP.is_set():
+        return None
+    return runner(cell)
+
+
+def interrupted(got: Any) -> bool:
+    """True for a cell whose run was stopped by the operator (SIGINT/SIGTERM)."""
+    res = getattr(got, "result", None)
+    return getattr(res, "reason_code", None) == "operator_stop"
+
+
+class _signals_counted:
+    """While the queue winds down, further SIGINT/SIGTERM to the campaign are ignored (main thread only)."""
+
+    def __enter__(self):
+        import threading
+
+        self._old = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 # -- dask ------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from hil_shared.errors import ConfigError
 from hil.campaign.data import CampaignData, load_campaign_data
 from hil.campaign.engine import CellRun, CellSpec, default_jobs, run_cells
 from hil.campaign.executors import ExecutorSettings, make_executor
+from hil.campaign.stop import CampaignStop
 from hil.history import TrendsSettings
 from hil.campaign.table import CampaignVerdict, build_rows, format_table, write_paper_table
 from hil.progress import Progress
@@ -204,10 +205,16 @@ def run_paper_campaign(cs: CampaignSettings | None = None, *, stream: TextIO | N
     for c in cells:  # every cell's configuration is checked before the first run starts
         resolve(c.request)
     t0 = time.monotonic()
-    with make_executor(cs, jobs) as executor:
-        if progress:
-            print(f"{len(cells)} cells on {executor.describe()}", file=sys.stderr)
-        runs = run_cells(cells, progress=Progress(sys.stderr if progress else None), executor=executor)
+    with CampaignStop():
+        with make_executor(cs, jobs) as executor:
+            if progress:
+                print(f"{len(cells)} cells on {executor.describe()}", file=sys.stderr)
+            runs = run_cells(cells, progress=Progress(sys.stderr if progress else None), executor=executor)
+        return _finish(cs, data, out, runs, jobs, t0, stream)
+
+
+def _finish(cs: CampaignSettings, data, out: Path, runs, jobs: int, t0: float, stream) -> CampaignResult:
+    """The table, the report and the history of the cells that ran (also of a stopped campaign)."""
     wall = time.monotonic() - t0
     rows = build_rows(runs, data, base_dir=out)
     sim = sum(c.simulated_s for c in runs)
@@ -250,8 +257,12 @@ def append_history(cs: CampaignSettings, runs: Sequence[CellRun], rows: Sequence
     path = history_path(cs.history, out / "history.sqlite")
     if path is None:
         return None
+    from hil.campaign.engine import stopped
+
     records = []
     for cell, row in zip(runs, rows):
+        if stopped(cell.reason):  # an operator stop says nothing about the firmware: not history
+            continue
         extra = {k: row.get(k) for k in ("max_reduction_pct", "mean_reduction_pct")}
         if cell.result is not None:
             rec = record_from_result(cell.result, controller=cell.controller, firmware_version=cs.firmware_version,

@@ -151,6 +151,8 @@ class CampaignVerdict:
     thresholds_failed: list[str] = field(default_factory=list)
     #: asserted cells outside their band for a reason the campaign file states (reported, not failed)
     outside_expected: list[str] = field(default_factory=list)
+    #: cells the operator stopped (SIGINT/SIGTERM) or that the stopped campaign never started
+    stopped: list[str] = field(default_factory=list)
 
     @classmethod
     def of(cls, rows: Sequence[Mapping[str, Any]]) -> "CampaignVerdict":
@@ -161,10 +163,13 @@ class CampaignVerdict:
                      for r in asserted if r.get("passed") is not True and r.get("outcome") != "error"
                      and r.get("verdict") != "outside_expected"]
         expected = [f"{r['condition']}/{r['controller']}" for r in asserted if r.get("verdict") == "outside_expected"]
+        from hil.campaign.engine import stopped as was_stopped
+
+        halted = [f"{r['condition']}/{r['controller']}" for r in rows if was_stopped(r.get("reason"))]
         outcome = "error" if errored else ("fail" if failed or th_failed else "pass")
         return cls(outcome=outcome, runs=len(rows), runs_passed=sum(1 for r in rows if r.get("outcome") == "pass"),
                    errored=errored, runs_failed=failed, asserted=len(asserted), thresholds_failed=th_failed,
-                   outside_expected=expected)
+                   outside_expected=expected, stopped=halted)
 
     @property
     def passed(self) -> bool:
@@ -172,12 +177,18 @@ class CampaignVerdict:
 
     @property
     def exit_code(self) -> int:
-        from hil.verdict import EXIT_ERROR, EXIT_FAIL, EXIT_PASS
+        from hil.verdict import EXIT_ERROR, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_PASS
 
+        if self.stopped:
+            return EXIT_INTERRUPTED
         return {"pass": EXIT_PASS, "fail": EXIT_FAIL, "error": EXIT_ERROR}[self.outcome]
 
     def line(self) -> str:
         """One line: the outcome and, when not pass, why (the last line the campaign prints)."""
+        if self.stopped:
+            return (f"campaign INTERRUPTED: {self.runs - len(self.stopped)}/{self.runs} cells ran to their end "
+                    f"({self.runs_passed} passed); {len(self.stopped)} stopped or not run: "
+                    + ", ".join(self.stopped[:6]) + (" ..." if len(self.stopped) > 6 else ""))
         head = (f"campaign {self.outcome.upper()}: {self.runs_passed}/{self.runs} runs passed, "
                 f"{self.asserted - len(self.thresholds_failed) - len(self.outside_expected)}/{self.asserted} asserted cells "
                 f"inside their bands" + (f", {len(self.outside_expected)} outside as the campaign file expects "
@@ -198,7 +209,7 @@ class CampaignVerdict:
         return {"outcome": self.outcome, "runs": self.runs, "runs_passed": self.runs_passed, "errored": self.errored,
                 "runs_failed": self.runs_failed, "asserted": self.asserted,
                 "thresholds_failed": self.thresholds_failed, "outside_expected": self.outside_expected,
-                "line": self.line()}
+                "stopped": self.stopped, "line": self.line()}
 
 
 def _fmt(v: Any, nd: int = 1) -> str:

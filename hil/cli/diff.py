@@ -14,12 +14,14 @@ paths that are not runs or campaigns of the same kind.
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from hil_shared import settings
 from hil_shared.errors import ConfigError
 from hil.history import TrendsSettings
+from hil.verdict import EXIT_ERROR
 from hil_shared.run_settings import RunSettings
 from hil_shared.settings import borrow, setting
 
@@ -81,4 +83,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name}: {path}")
     print(f"diff: {paths['md']}")
     worse = d.worse if isinstance(d, rd.RunDiff) else bool(d.worse)
+    if isinstance(d, rd.RunDiff) and d.recording_problems:
+        print("hil diff: a recording could not be compared whole (see above)", file=sys.stderr)
+        return EXIT_ERROR
     return 1 if worse else 0

@@ -3,6 +3,10 @@
 Condition (as played), seed, faults, plant parameters and overrides, timeouts and
 limits all come from the run's ``run_spec.json``; only the DUT changes (and the
 output directory).  For bisecting a regression: last night's run, tonight's firmware.
+
+Only a request the harness itself recorded is run: ``run_spec.json`` must match the
+SHA-256 in the run's ``result.json`` (a DUT could have rewritten it while it ran), and
+the DUT's command is printed before anything starts.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
                                                                          controller=new_dut["controller"]))
     out = getattr(args, "out", None) or str(Path(args.run_dir).resolve().parent)
     req = dataclasses.replace(req, settings=req.settings.replace(out=out))
+    print(f"hil rerun: {args.run_dir}: DUT {req.describe_dut()}", file=sys.stderr, flush=True)
     res = run_one(req, progress=not args.quiet)
     print(json.dumps(res.to_json(), indent=2) if args.json else summary_table(res))
     print(f"run directory: {res.run_dir}")

@@ -19,7 +19,7 @@ from typing import Iterable, Iterator
 import can
 import numpy as np
 
-from hil_shared.errors import ConfigError
+from hil_shared.errors import ConfigError, RecordingError
 from hil_shared.recording.reader import Recording, read_recording
 from hil_shared.rundir import RunDir
 
@@ -68,6 +68,9 @@ def export_frames(run_dir_or_recording: str | os.PathLike, out: str | os.PathLik
             n += 1
     finally:
         writer.stop()
+    if rec.truncated:
+        raise RecordingError(f"{mcap}: the recording is truncated ({rec.truncation}): the {n} frames written to "
+                             f"{out} are only what it kept")
     return out, n
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil_shared import rundir
 from hil_shared.errors import RecordingError
 from plant_emulator.recording.spool import append_record
 from plant_emulator.recording.timebase import TIME_BASES
@@ -153,7 +154,7 @@ class RunRecorder:
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            open(self.path, "wb").close()  # fail here, in the caller, if the file cannot be made
+            os.close(rundir.create_new(self.path))  # fail here, in the caller, if the file cannot be made
         except OSError as err:
             raise RecordingError(f"RunRecorder: cannot create {str(self.path)!r}: {err}") from err
 
@@ -172,7 +173,7 @@ class RunRecorder:
 
         self.spool_path = self.path.with_name(self.path.name + ".spool")
         try:
-            self._fd = os.open(self.spool_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+            self._fd = rundir.create_new(self.spool_path)
         except OSError as err:
             raise RecordingError(f"RunRecorder: cannot create {str(self.spool_path)!r}: {err}") from err
         self._stderr = tempfile.TemporaryFile()

@@ -36,6 +36,7 @@ import time
 
 import numpy as np
 
+from hil_shared import rundir
 from hil_shared.recording.mcap_file import McapFile
 from plant_emulator.recording.recorder import FRAME_INTS, TICK_INTS
 from plant_emulator.recording.spool import read_records
@@ -61,7 +62,7 @@ class RecordingWriter:
         # "dbc": the frames' signals are not stored; the DBC goes into the file as an attachment and
         # the reader decodes the raw bytes with it (cheaper here, and the file stays self-contained)
         self.given_signals = init["frame_signals"] == "given"
-        self.file = open(self.path, "wb")
+        self.file = _DigestingFile(os.fdopen(rundir.create_new(self.path), "wb"))
         self.mcap = McapFile(self.file)
         self.mcap.start(profile="", library=f"pcds-hil recording v{SCHEMA_VERSION}")
         self.layouts = step_layouts(self.truth_names)
@@ -222,7 +223,36 @@ class RecordingWriter:
                               dumps({"summary": summary, "recorder": stats}))
         self.mcap.finish()
         self.file.close()
+        # not in the file's own summary (it cannot hold its own digest): for the harness, which checks the file
+        stats.update(bytes=self.file.bytes, sha256=self.file.sha256.hexdigest())
         return stats
+
+
+class _DigestingFile:
+    """The recording file as the writer writes it (sequentially), with the SHA-256 and count of every byte written:
+    the harness checks the file on disk against them, so a recording changed by anyone else is found."""
+
+    def __init__(self, fh) -> None:
+        import hashlib
+
+        self.fh = fh
+        self.sha256 = hashlib.sha256()
+        self.bytes = 0
+
+    def write(self, data) -> int:
+        n = self.fh.write(data)
+        self.sha256.update(data)
+        self.bytes += len(data)
+        return n
+
+    def tell(self) -> int:
+        return self.fh.tell()
+
+    def flush(self) -> None:
+        self.fh.flush()
+
+    def close(self) -> None:
+        self.fh.close()
 
 
 class _Lifeline:
