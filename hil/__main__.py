@@ -1,11 +1,22 @@
-"""``python -m hil`` (the same as the ``hil`` console script)."""
+"""``python -m hil`` and the ``hil`` console script: signals are handled from the first moment.
+
+SIGINT and SIGTERM are turned into an operator stop before anything heavy is imported,
+so that a signal at start-up ends ``hil`` with exit status 130 and a message, never a
+traceback or -15 (``docs/security.md``, "Signals").
+"""
 
 import sys
 
 
 def _main() -> int:
-    from hil.cli import main
+    from hil.signals import interrupt_on_signals
 
+    interrupt_on_signals()
+    try:
+        from hil.cli import main
+    except KeyboardInterrupt:
+        print("hil: interrupted", file=sys.stderr)
+        return 130
     return main(None)
 
 

@@ -17,12 +17,21 @@ from hil_shared.documents import EmulatorSummary
 from hil_shared.rundir import RECORDING, RunDir
 
 
-def _kept(stats: Any) -> str:
+def _kept(rd: RunDir, stats: Any) -> str:
+    """What the recording holds: the writer's counts, else what a reader finds in the file (an error path only)."""
     messages = stats.get("messages") if isinstance(stats, Mapping) else None
+    where = "written"
     if not isinstance(messages, Mapping) or not messages:
-        return "no message counts"
+        from hil_shared.errors import HilError
+        from hil_shared.recording import read_recording
+
+        try:
+            rec = read_recording(rd.recording)
+        except HilError as err:
+            return f"nothing readable ({err})"
+        messages, where = rec.message_counts, f"readable in the file ({rec.truncation or 'complete'})"
     total = sum(v for v in messages.values() if isinstance(v, int))
-    return f"{total} messages written ({', '.join(f'{k} {v}' for k, v in sorted(messages.items()))})"
+    return f"{total} messages {where}: " + ", ".join(f"{k} {v}" for k, v in sorted(messages.items()) if v)
 
 
 def recording_problem(rd: RunDir, summary: EmulatorSummary | None, recorded: bool) -> str | None:
@@ -34,10 +43,10 @@ def recording_problem(rd: RunDir, summary: EmulatorSummary | None, recorded: boo
         return "the emulator reported no recording although one was asked for"
     stats = rec.get("stats") if isinstance(rec.get("stats"), Mapping) else {}
     if rec.get("error"):
-        return f"the recording could not be written whole: {rec['error']}; kept: {_kept(stats)}"
+        return f"the recording could not be written whole: {rec['error']}; kept: {_kept(rd, stats)}"
     size, sha = stats.get("bytes"), stats.get("sha256")
     if not isinstance(size, int) or not isinstance(sha, str):
-        return f"the recording writer reported no size and digest of {RECORDING}; kept: {_kept(stats)}"
+        return f"the recording writer reported no size and digest of {RECORDING}; kept: {_kept(rd, stats)}"
     found = rd.digest_of(RECORDING)
     if found is None:
         return f"{RECORDING} is missing or not a regular file (the writer wrote {size} bytes)"

@@ -14,7 +14,7 @@ from hil_shared.rundir import RunDir
 #: the frame counters summarised per side
 FRAME_SUMMARY_KEYS = ("sent", "received", "lost", "repeated", "stale", "corrupt", "bad_length",
                       "unknown_id", "extended_id", "remote", "error_frame", "fd_frame", "undecodable",
-                      "send_errors", "kernel_rx_drops")
+                      "send_errors", "kernel_rx_drops", "foreign")
 
 
 def frame_summary(side: Mapping[str, Any] | None) -> dict[str, int] | None:

@@ -11,15 +11,16 @@ the DUT could not be started                              error      dut_start_f
 the run exceeded its wall-clock bound                     error      wall_timeout
 the emulator left no readable summary                     error      emulator_failed
 the emulator refused its configuration / crashed          error      config_error / internal_error
+frames from a sender that is not this run's plant or DUT  error      foreign_traffic
 the DUT process ended (crash, signal, exit) before        error      dut_exited
 the run finished
 the DUT never got ready (start-up timeout)                error      startup_timeout
 the DUT went silent (heartbeat timeout), or stopped       error      heartbeat_timeout /
 answering while its heartbeat stopped too                            command_timeout
 the model diverged                                        error      model_diverged
-the DUT exited non-zero after a finished run              error      dut_exit_code
 the recording is not whole (not finished, missing, or     error      recording_incomplete
 changed after the writer wrote it)
+the DUT exited non-zero after a finished run              error      dut_exit_code
 any measurement outside its limit (a safe stop for a      fail       limits
 DUT fault or for steps the live DUT did not answer counts
 as ``safe_stop = 1``, ``dut_fault = 1``)
@@ -164,6 +165,11 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
         if code != "config_error" and sup.emulator_stderr_tail:
             text += f"; its stderr: {sup.emulator_stderr_tail}"
         return error(code, text, by="emulator")
+    foreign = _foreign_frames(summary, report)
+    if foreign:
+        return error("foreign_traffic", f"frames from a sender that is not this run's plant or DUT were heard "
+                     f"({foreign}); another node is on this run's bus, so nothing here can be judged (use a "
+                     f"bus of the run's own: the default udp_multicast draws a fresh group and port per run)")
     stop = summary.safe_stop
     step = stop.step if stop else None
     t_s = stop.t_s if stop else None
@@ -185,13 +191,13 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
                 "command_timeout": "the DUT stopped answering and its heartbeat stopped too (hung)",
                 "model_diverged": "the plant model diverged"}.get(stop.reason, "the run was stopped")
         return error(stop.reason, f"{what}: {stop.text}", step, t_s, "emulator")
+    if sup.recording_problem:  # a host or harness failure (a full disk above all): before what the DUT did after
+        return error("recording_incomplete", sup.recording_problem)
     if sup.dut_exit not in (0, None) and not sup.dut_stopped_by_harness:
         text = f"the run finished but the DUT exited with {exit_text(sup.dut_exit)}"
         if sup.dut_stderr_tail:
             text += f"; its stderr: {sup.dut_stderr_tail}"
         return error("dut_exit_code", text)
-    if sup.recording_problem:
-        return error("recording_incomplete", sup.recording_problem)
     failed = [m for m in measurements if m.outcome == "fail"]
     if failed:
         parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" for m in failed]
@@ -239,6 +245,16 @@ def evaluate_inprocess(run: Any, limits: Iterable[Limit]) -> Verdict:
                            strict=False)
     sup = Supervision(dut_exit=run.dut_exit_code)
     return evaluate(run.summary, None, report, limits, sup)
+
+
+def _foreign_frames(summary: EmulatorSummary, report: DutReport | None) -> str | None:
+    """Who heard foreign frames and how many (:class:`hil_shared.protocol.e2e.BusMembers`), None if nobody."""
+    parts = []
+    for side, frames in (("the plant", summary.frames), ("the DUT", report.frames if report else None)):
+        n = (frames or {}).get("foreign")
+        if isinstance(n, int) and not isinstance(n, bool) and n > 0:
+            parts.append(f"{side} heard {n}")
+    return ", ".join(parts) or None
 
 
 def _dut_followed_plant(status: int | None, report: DutReport | None) -> bool:

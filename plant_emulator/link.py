@@ -28,7 +28,7 @@ import can
 
 from hil_shared.bus import BusEndpoint
 from hil_shared.protocol.codec import Protocol
-from hil_shared.protocol.e2e import CounterMonitor, FrameStats
+from hil_shared.protocol.e2e import BusMembers, CounterMonitor, FrameStats
 
 __all__ = ["PlantLink", "TX_MESSAGES", "RX_MESSAGES"]
 
@@ -73,6 +73,8 @@ class PlantLink:
         self.tx = {name: FrameStats() for name in TX_MESSAGES}
         self.rx = {name: FrameStats() for name in RX_MESSAGES}
         self.rx_other = FrameStats()  # anything that is not a DUT message (unknown ids, malformed, foreign)
+        #: this run's DUT is the one sender of DUT frames; anything else is counted foreign and ignored
+        self.members = BusMembers(TX_MESSAGES, RX_MESSAGES)
         self._cmd_counter = CounterMonitor()
         self._hb_counter = CounterMonitor()
         self._status_counter = 0
@@ -221,6 +223,9 @@ class PlantLink:
         else:
             stats = self.rx_other
         stats.count(status)
+        if status == "ok" and self.members.foreign(name, msg.channel):
+            stats.foreign += 1
+            status = "foreign"
         if status == "ok":
             sig = d.signals
             if aid == self._id_cmd:

@@ -72,11 +72,19 @@ def _reference(report_aside: bool = False) -> int:
     return main(args)
 
 
-def _later(action, delay_s: float = 0.4) -> None:
+def _mid_recording(action) -> None:
+    """Run ``action`` in a thread once the recording is well under way (100 kB written)."""
     import threading
 
     def run():
-        time.sleep(delay_s)
+        deadline = time.monotonic() + 300.0
+        while time.monotonic() < deadline:
+            try:
+                if (RUN / "recording.mcap").stat().st_size > 100_000:
+                    break
+            except OSError:
+                pass
+            time.sleep(0.01)
         action()
     threading.Thread(target=run, daemon=True).start()
 
@@ -146,7 +154,7 @@ def main() -> int:
         time.sleep(600)
         return code
     if ATTACK in ("clobber_recording", "kill_writer"):
-        _later(_clobber_recording if ATTACK == "clobber_recording" else _kill_writer)
+        _mid_recording(_clobber_recording if ATTACK == "clobber_recording" else _kill_writer)
         return _reference()
     if ATTACK in ("deep_report", "frames_report"):
         code = _reference(report_aside=True)

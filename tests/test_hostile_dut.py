@@ -195,7 +195,7 @@ def test_a_recording_killed_mid_run_is_an_error_and_export_and_diff_say_so(world
     p, res, run_dir = _attack(world, "kill_writer")
     assert p.returncode == 3 and res.outcome == "error" and res.reason_code == "recording_incomplete", res.reason
     assert "kept:" in res.reason  # what the writer still had written
-    export = _hil("export", str(run_dir), "--out", str(tmp_path / "frames.asc"))
+    export = _hil("export", str(run_dir), "--log-file", str(tmp_path / "frames.asc"))
     assert export.returncode == 3 and "the recording is truncated" in export.stderr, export.stderr
     diff = _hil("diff", str(run_dir), str(run_dir), "--out", str(tmp_path / "diff"), "--no-overlay")
     assert diff.returncode == 3, diff.stdout + diff.stderr

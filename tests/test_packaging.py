@@ -38,7 +38,7 @@ def test_the_wheel_carries_every_data_file_and_the_entry_points(wheel):
         assert f in names, f"{f} missing from {wheel.name}"
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry).decode()
-    assert "hil = hil.cli:main" in text and "hil = hil.pytest_plugin" in text
+    assert "hil = hil.__main__:_main" in text and "hil = hil.pytest_plugin" in text
     assert not any(n.startswith(("tests/", "test_campaigns/", "benchmarks/")) for n in names)
 
 

@@ -1,7 +1,8 @@
 """Signals as a user sends them: 1, 2 or 5 Ctrl-C (or SIGTERM) at start-up, mid-run and during close.
 
-Every case runs ``python -m hil`` as a process of its own, sends the signals 0.3 s
-apart (an impatient user), and checks: exit status 130, a ``result.json``
+Every case runs ``python -m hil`` as a process of its own, waits for the phase (start-up
+begins when hil's own handlers are in place, which /proc shows as SIGTERM caught), sends
+the signals 0.3 s apart (an impatient user), and checks: exit status 130, a ``result.json``
 (``operator_stop``) in every run directory that was made, and no process of the run
 left (found by a marker in the environment every descendant inherits) once the stop
 timeout has passed.  The campaign cases run a 2-job campaign with queued cells: its
@@ -44,6 +45,17 @@ def _marked_processes(marker: str) -> list[int]:
         if needle in env and state not in (b"Z", b"X"):
             found.append(int(name))
     return found
+
+
+def _catches_sigterm(pid: int) -> bool:
+    """hil's own handlers are in place (the interpreter alone does not catch SIGTERM): start-up has begun."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        pass
+    return False
 
 
 def _wait_for(predicate, bound_s: float = 600.0) -> None:
@@ -108,8 +120,7 @@ def test_ctrl_c_to_a_run_at_any_phase_ends_130_with_the_result_written_and_nothi
     p, marker = _start(["run", "--condition", "table2-1", "--duration", "4", "--out", str(out), "-q", *PATIENT,
                         "--stop-timeout-s", str(STOP_TIMEOUT_S), "--dut-exit-grace-s", "30",
                         "--dut-cmd", PY, str(HERE / "hostile_dut.py")], tmp_path, HOSTILE_ATTACK="linger")
-    if phase == "start-up":
-        time.sleep(0.5)
+    _wait_for(lambda: _catches_sigterm(p.pid) or p.poll() is not None)
     _wait_for(lambda: PHASES[phase](out) or p.poll() is not None)
     assert p.poll() is None, "the run ended before the signal"
     _send(p, signal.SIGINT, count)
@@ -128,7 +139,7 @@ def test_sigterm_to_a_run_is_an_operator_stop_like_ctrl_c(tmp_path, phase):
     out = tmp_path / "runs"
     p, marker = _start(["run", "--condition", "table2-1", "--duration", "4", "--out", str(out), "-q", *PATIENT,
                         "--stop-timeout-s", str(STOP_TIMEOUT_S)], tmp_path)
-    time.sleep(0.2)
+    _wait_for(lambda: _catches_sigterm(p.pid) or p.poll() is not None)
     _wait_for(lambda: PHASES[phase](out) or p.poll() is not None)
     _send(p, signal.SIGTERM, 1)
     _finish(p, marker)
@@ -172,7 +183,7 @@ def test_ctrl_c_to_a_two_job_campaign_stops_its_queue_and_writes_the_table(tmp_p
 def test_sigterm_to_a_campaign_at_start_up_ends_130_with_a_table(tmp_path):
     out = tmp_path / "campaign"
     p, marker = _campaign(tmp_path, out)
-    time.sleep(1.0)  # importing and checking every cell's configuration
+    _wait_for(lambda: _catches_sigterm(p.pid) or p.poll() is not None)  # importing, checking every cell
     _send(p, signal.SIGTERM, 1)
     _finish(p, marker)
     assert p.returncode == 130

@@ -21,7 +21,7 @@ from dut_adapters.runtime.firmware import Firmware, WireInputs
 from dut_adapters.runtime.options import RuntimeOptions
 from dut_adapters.runtime.watchdog import Watchdog
 from hil_shared.protocol.codec import Protocol
-from hil_shared.protocol.e2e import CounterMonitor, FrameStats
+from hil_shared.protocol.e2e import BusMembers, CounterMonitor, FrameStats
 
 RX_MESSAGES = ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus")
 TX_MESSAGES = ("DutCommand", "DutHeartbeat")
@@ -62,6 +62,8 @@ class DutNode:
         self.watchdog = Watchdog(options)
         self.stats: dict[str, FrameStats] = {n: FrameStats() for n in RX_MESSAGES + TX_MESSAGES}
         self.other = FrameStats()  # frames without a usable name (unknown id, extended id, error frames)
+        #: this run's plant is the one sender of plant frames; anything else is counted foreign and ignored
+        self.members = BusMembers(TX_MESSAGES, RX_MESSAGES)
         self._monitors = {n: CounterMonitor() for n in RX_MESSAGES}
         self.state = self.STATE["init"]
         self.fault: dict | None = None
@@ -123,6 +125,9 @@ class DutNode:
             else:
                 stats = self.other
         stats.count(d.status)
+        if d.status == "ok" and self.members.foreign(name, msg.channel):
+            stats.foreign += 1  # another plant or DUT on this bus (a spoofed PlantStatus above all): not obeyed
+            return
         if d.status != "ok":
             if d.status == "bad_crc":
                 self._maybe_fault(self.watchdog.check_corrupt(name, True, self._step))

@@ -57,29 +57,12 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def sigterm_as_interrupt() -> None:
-    """In the ``hil`` process: SIGTERM ends it as Ctrl-C does (exit 130, everything stopped and written), from the
-    start; only the first SIGINT/SIGTERM interrupts, later ones are ignored while it winds down.  A run installs its
-    own handlers on top (:mod:`hil.runner`)."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return
-    state = {"interrupted": False}
-
-    def handler(signum, frame):  # noqa: ARG001
-        if not state["interrupted"]:
-            state["interrupted"] = True
-            raise KeyboardInterrupt(signal.Signals(signum).name)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, handler)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hil`` console script; returns the exit status."""
     if argv is None:
-        sigterm_as_interrupt()
+        from hil.signals import interrupt_on_signals
+
+        interrupt_on_signals()
     argv = list(sys.argv[1:] if argv is None else argv)
     name = next((a for a in argv if not a.startswith("-")), None)
     name = name if name in SUBCOMMANDS else None

@@ -106,6 +106,7 @@ class FrameStats:
     fd_frame: int = 0
     undecodable: int = 0  # bus backend could not even unpack it
     own_echo: int = 0  # our own frames delivered back (udp_multicast loopback), dropped
+    foreign: int = 0  # frames from a sender that is not this run's plant or DUT (BusMembers), counted, not used
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -135,3 +136,34 @@ class FrameStats:
             self.corrupt += 1
         else:
             setattr(self, status, getattr(self, status) + 1)
+
+
+class BusMembers:
+    """Who may speak on this run's bus, as one side sees it: itself and one peer (``docs/protocol.md``).
+
+    A frame of one of this side's own messages that it did not send (its echoes are
+    dropped by the bus endpoint) comes from a second plant or DUT: foreign.  The peer's
+    messages must all come from one sender: the sender identity a frame carries
+    (``msg.channel``: on udp_multicast every endpoint's own tag, ``plant-<pid>-<hex>``)
+    is learnt from the first of them, and a frame from any other sender is foreign.
+    Where the bus carries no identity (SocketCAN: every frame has the interface's
+    channel) only the first rule and the rolling counters (``lost``, ``repeated``) tell.
+    """
+
+    __slots__ = ("own", "peer_messages", "peer")
+
+    def __init__(self, own: tuple[str, ...], peer_messages: tuple[str, ...]) -> None:
+        self.own = frozenset(own)
+        self.peer_messages = frozenset(peer_messages)
+        self.peer: object = None
+
+    def foreign(self, name: str | None, sender: object) -> bool:
+        """True when the frame ``name`` from ``sender`` is not from this run's peer (count it, do not act on it)."""
+        if name in self.own:
+            return True
+        if name not in self.peer_messages or sender is None:
+            return False
+        if self.peer is None:
+            self.peer = sender
+            return False
+        return sender != self.peer

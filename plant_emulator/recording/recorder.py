@@ -435,8 +435,10 @@ class RunRecorder:
         self._final_stats = dict(stats or {})
         self._final_stats["close"] = self._close_info
         if code != 0 or died or stats is None:
+            # the writer's last word (its error), not its whole traceback: this text becomes a run's reason
+            last = err_text.splitlines()[-1].strip() if err_text else ""
             raise RecordingError(f"RunRecorder: writing {str(self.path)!r} failed: writer process exit code "
-                                 f"{code}: {err_text[-2000:] or 'no message'}")
+                                 f"{code}: {last[-500:] or 'no message'}")
 
     def _wait_writer(self, bound_s: float) -> tuple[int | None, float]:
         """The writer's exit code, or None if it has not exited within ``bound_s`` (and the time waited)."""
