@@ -8,10 +8,11 @@ what happened                                             outcome    reason_code
 interrupted (Ctrl-C, SIGTERM to ``hil``)                  error      operator_stop
 the harness itself failed                                 error      internal_error
 the DUT could not be started                              error      dut_start_failed
+frames from a sender that is not this run's plant or DUT  error      foreign_traffic
+(a run's bus shared with another run stalls it: this first)
 the run exceeded its wall-clock bound                     error      wall_timeout
 the emulator left no readable summary                     error      emulator_failed
 the emulator refused its configuration / crashed          error      config_error / internal_error
-frames from a sender that is not this run's plant or DUT  error      foreign_traffic
 the DUT process ended (crash, signal, exit) before        error      dut_exited
 the run finished
 the DUT never got ready (start-up timeout)                error      startup_timeout
@@ -152,6 +153,11 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
         return error("internal_error", f"the harness failed: {sup.internal_error}")
     if sup.dut_start_failed:
         return error("dut_start_failed", sup.dut_start_failed)
+    foreign = _foreign_frames(summary, report)
+    if foreign:
+        return error("foreign_traffic", f"frames from a sender that is not this run's plant or DUT were heard "
+                     f"({foreign}); another node is on this run's bus, so nothing here can be judged (use a "
+                     f"bus of the run's own: the default udp_multicast draws a fresh group and port per run)")
     if sup.wall_timeout:
         return error("wall_timeout", sup.wall_timeout)
     if summary is None:
@@ -165,11 +171,6 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
         if code != "config_error" and sup.emulator_stderr_tail:
             text += f"; its stderr: {sup.emulator_stderr_tail}"
         return error(code, text, by="emulator")
-    foreign = _foreign_frames(summary, report)
-    if foreign:
-        return error("foreign_traffic", f"frames from a sender that is not this run's plant or DUT were heard "
-                     f"({foreign}); another node is on this run's bus, so nothing here can be judged (use a "
-                     f"bus of the run's own: the default udp_multicast draws a fresh group and port per run)")
     stop = summary.safe_stop
     step = stop.step if stop else None
     t_s = stop.t_s if stop else None
@@ -250,7 +251,8 @@ def evaluate_inprocess(run: Any, limits: Iterable[Limit]) -> Verdict:
 def _foreign_frames(summary: EmulatorSummary, report: DutReport | None) -> str | None:
     """Who heard foreign frames and how many (:class:`hil_shared.protocol.e2e.BusMembers`), None if nobody."""
     parts = []
-    for side, frames in (("the plant", summary.frames), ("the DUT", report.frames if report else None)):
+    for side, frames in (("the plant", summary.frames if summary else None),
+                         ("the DUT", report.frames if report else None)):
         n = (frames or {}).get("foreign")
         if isinstance(n, int) and not isinstance(n, bool) and n > 0:
             parts.append(f"{side} heard {n}")

@@ -225,12 +225,13 @@ class RunDir:
     def create(cls, parent: str | os.PathLike, label: str) -> "RunDir":
         """A fresh directory ``<label>-<YYYYmmdd-HHMMSS>-<n>`` under ``parent`` (made if missing)."""
         parent = Path(parent)
-        if parent.exists() and not parent.is_dir():
-            raise ConfigError(f"output directory {parent}: exists and is not a directory")
+        shown = str(parent) if len(str(parent)) <= 200 else f"{str(parent)[:200]}... ({len(str(parent))} characters)"
         try:
+            if parent.exists() and not parent.is_dir():
+                raise ConfigError(f"output directory {shown}: exists and is not a directory")
             parent.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise ConfigError(f"output directory {parent}: cannot be created: {err.strerror or err}") from None
+            raise ConfigError(f"output directory {shown}: cannot be created: {err.strerror or err}") from None
         if not os.access(parent, os.W_OK | os.X_OK):
             raise ConfigError(f"output directory {parent}: not writable")
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")

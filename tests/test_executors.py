@@ -101,8 +101,8 @@ def _check_history(runs, rows, out: Path):
     from hil.history import History
 
     cs = CampaignSettings(duration_s=DURATION_S, out=str(out), firmware_version="nightly-42")
-    path = append_history(cs, runs, rows, CampaignVerdict.of(rows), out)
-    assert path == out / "history.sqlite"
+    path, problem = append_history(cs, runs, rows, CampaignVerdict.of(rows), out)
+    assert path == out / "history.sqlite" and problem is None
     with History(path) as h:
         [session] = h.sessions()
         points = h.points()

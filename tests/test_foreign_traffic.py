@@ -51,7 +51,8 @@ def test_two_runs_on_one_group_and_port_are_both_foreign_traffic_errors(tmp_path
     for p, out in ((a, tmp_path / "a"), (b, tmp_path / "b")):
         code, res = _result(p, out)
         assert code == 3 and res.outcome == "error" and res.reason_code == "foreign_traffic", res.reason
-        assert res.frames["plant"]["foreign"] > 0 or res.frames["dut"]["foreign"] > 0
+        heard = [(res.frames[side] or {}).get("foreign") or 0 for side in ("plant", "dut")]
+        assert max(heard) > 0, res.frames
 
 
 @pytest.mark.timeout(1200)

@@ -115,3 +115,20 @@ def test_a_history_value_of_the_wrong_type_is_a_clear_error_in_hil_trends(tmp_pa
         h.points()
     code = main(["trends", "--history", str(path), "--out", str(tmp_path / "t")])
     _assert_clear_error(capsys, code, "expected a number")
+
+
+def test_an_output_path_over_the_system_limit_is_exit_2(tmp_path, capsys):
+    long_out = str(tmp_path / ("x" * 5000))
+    _assert_clear_error(capsys, main(["run", "--condition", "table2-1", "--out", long_out, "-q"]),
+                        "File name too long")
+    _assert_clear_error(capsys, main(["campaign", "paper", "--out", str(tmp_path / ("y/" * 2100)), "-q"]),
+                        "File name too long")
+
+
+def test_a_long_dut_label_still_makes_a_run_directory_of_a_legal_name(tmp_path):
+    label = "table2-1-" + "firmware_" * 60  # a DUT command line of 500 characters
+    rd = RunDir.create(tmp_path, label)
+    assert rd.path.is_dir() and len(rd.path.name) < 255
+    assert rd.path.name.startswith("table2-1-firmware_")
+    other = RunDir.create(tmp_path, label[:-1] + "X")  # two long labels that differ only at the end stay apart
+    assert other.path.name[:140] == rd.path.name[:140] and other.path.name != rd.path.name

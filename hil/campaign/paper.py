@@ -176,16 +176,21 @@ class CampaignResult:
     wall_s: float
     simulated_s: float
     report_error: str | None = None
+    #: the history store could not be written (the campaign then ends ``error``, exit 3: its record is lost)
+    history_error: str | None = None
 
     @property
     def passed(self) -> bool:
-        return self.verdict.passed
+        return self.verdict.passed and self.history_error is None
 
     def exit_code(self, ignore_thresholds: bool = False) -> int:
+        from hil.verdict import EXIT_ERROR, EXIT_INTERRUPTED
+
         v = self.verdict
-        if ignore_thresholds and v.outcome == "fail" and not v.runs_failed:
-            return 0
-        return v.exit_code
+        code = 0 if ignore_thresholds and v.outcome == "fail" and not v.runs_failed else v.exit_code
+        if self.history_error is not None and code != EXIT_INTERRUPTED:
+            return EXIT_ERROR
+        return code
 
 
 def run_paper_campaign(cs: CampaignSettings | None = None, *, stream: TextIO | None = None,
@@ -194,10 +199,13 @@ def run_paper_campaign(cs: CampaignSettings | None = None, *, stream: TextIO | N
     cs = cs or CampaignSettings()
     data = load_campaign_data(cs.campaign_file)
     jobs = default_jobs(cs.mode) if cs.jobs is None else cs.jobs
-    out = Path(cs.out).resolve()
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"campaign output {out}: exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out = Path(cs.out).resolve()
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"campaign output {out}: exists and is not a directory")
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"campaign output {str(cs.out)[:200]}: cannot be used: {err.strerror or err}") from None
     stream = stream if stream is not None else sys.stdout
     cells = make_cells(cs, data, out, condition_objects)
     from hil.spec import resolve
@@ -232,7 +240,7 @@ def _finish(cs: CampaignSettings, data, out: Path, runs, jobs: int, t0: float, s
         except Exception as err:  # noqa: BLE001 - the table is written; a report failure is reported
             report_error = f"{type(err).__name__}: {err}"
             print(f"report not built: {report_error}", file=sys.stderr)
-    history_file = append_history(cs, runs, rows, verdict, out)
+    history_file, history_error = append_history(cs, runs, rows, verdict, out)
     print(f"table: {table}", file=stream)
     if history_file is not None:
         print(f"history: {history_file}", file=stream)
@@ -241,22 +249,28 @@ def _finish(cs: CampaignSettings, data, out: Path, runs, jobs: int, t0: float, s
     print(f"wall {wall:.1f} s for {sim:.1f} s simulated ({len(runs)} runs, {jobs} at a time, "
           f"executor {cs.executor})", file=stream)
     print(verdict.line(), file=stream)
+    if history_error is not None:
+        print(f"campaign ERROR: the history could not be written ({history_error}): this campaign is in its "
+              f"table but not in the history", file=stream)
     return CampaignResult(out_dir=out, rows=rows, cells=runs, verdict=verdict, table_path=table,
-                          report_path=report_path, wall_s=wall, simulated_s=sim, report_error=report_error)
+                          report_path=report_path, wall_s=wall, simulated_s=sim, report_error=report_error,
+                          history_error=history_error)
 
 
 def append_history(cs: CampaignSettings, runs: Sequence[CellRun], rows: Sequence[Mapping[str, Any]],
-                   verdict: CampaignVerdict, out: Path) -> Path | None:
+                   verdict: CampaignVerdict, out: Path) -> tuple[Path | None, str | None]:
     """Append the campaign's cells to its history store (``cs.history``, default ``OUT/history.sqlite``).
 
-    Cells without a result (a worker that broke) are kept as ``error`` rows.  A
-    history that cannot be written is reported, never fatal: the table is written.
+    Cells without a result (a worker that broke) are kept as ``error`` rows; cells the
+    operator stopped or that never ran are left out (they say nothing about the firmware).
+    Returns ``(path, None)``, ``(None, None)`` with no history, or ``(None, why)`` when it
+    could not be written: the table is written all the same, and the campaign is an error.
     """
     from hil.history import CellRecord, History, history_path, record_from_result
 
     path = history_path(cs.history, out / "history.sqlite")
     if path is None:
-        return None
+        return None, None
     from hil.campaign.engine import stopped
 
     records = []
@@ -279,5 +293,5 @@ def append_history(cs: CampaignSettings, runs: Sequence[CellRun], rows: Sequence
                      outcome=verdict.outcome)
     except Exception as err:  # noqa: BLE001 - the campaign's table is written; say what was not
         print(f"history not written: {type(err).__name__}: {err}", file=sys.stderr)
-        return None
-    return path
+        return None, f"{type(err).__name__}: {err}"
+    return path, None
