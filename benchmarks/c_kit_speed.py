@@ -20,7 +20,7 @@ from pathlib import Path
 
 from dut_adapters.c import build
 from dut_adapters.runtime.options import RuntimeOptions
-from dut_adapters.sharedlib import sharedlib_argv
+from dut_adapters.launch.sharedlib import sharedlib_argv
 from hil.cli import main as hil_main
 
 

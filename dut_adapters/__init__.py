@@ -1,13 +1,19 @@
-"""How a DUT is started, watched and stopped, and the bundled reference DUT.
+"""The DUT side: how a DUT is started, the DUT runtime, the reference firmware, the C kit.
 
-One adapter per module behind :class:`dut_adapters.base.DutAdapter`, chosen by
-name through :mod:`dut_adapters.registry` (entry-point group
-``hil.dut_adapters`` for user adapters):
+Four parts, each its own sub-package (``docs/dut.md``):
 
-* ``process`` -- :class:`dut_adapters.process.ProcessAdapter`: any executable (firmware
-  built for the host, a script in any language, the reference DUT);
-* ``external`` -- :class:`dut_adapters.external.ExternalAdapter`: a DUT already running on
-  real hardware; nothing to start, its heartbeat is all the emulator watches.
+* :mod:`dut_adapters.launch` -- how a DUT is started, watched and stopped: one adapter
+  per module (``process``, ``external``, ``sharedlib``) chosen by name through
+  :mod:`dut_adapters.launch.registry` (entry-point group ``hil.dut_adapters``), and the
+  test doubles;
+* :mod:`dut_adapters.runtime` -- the run protocol for any firmware written in Python
+  (heartbeat, watchdog, step answers, the report);
+* :mod:`dut_adapters.reference` -- the bundled reference firmware (``python -m
+  dut_adapters.reference``) and its control design (:mod:`dut_adapters.reference.control`:
+  the control laws, registered by name in :mod:`dut_adapters.reference.control.registry`,
+  and the paper's linear models that give their gains);
+* :mod:`dut_adapters.c` -- the C kit: the same run protocol for firmware written in C
+  (``python -m dut_adapters.c build``).
 
-Nothing in this package imports ``plant_emulator``.
+Nothing in this package imports ``plant_emulator``, ``reports`` or ``hil``.
 """

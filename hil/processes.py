@@ -4,7 +4,7 @@
 as a :class:`~hil_shared.process.ManagedProcess`, with a reader thread that keeps its
 newest progress line and copies its stdout to ``emulator.stdout``.
 :func:`dut_adapter_for` picks the DUT's adapter (the reference DUT goes through
-the same :class:`~dut_adapters.process.ProcessAdapter` your firmware does).
+the same :class:`~dut_adapters.launch.process.ProcessAdapter` your firmware does).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 import threading
 from pathlib import Path
 
-from dut_adapters.base import DutAdapter
+from dut_adapters.launch.base import DutAdapter
 from hil.spec import ResolvedRun, reference_dut_argv
 from hil_shared.process import ManagedProcess
 from hil_shared.protocol.codec import DEFAULT_DBC
@@ -94,7 +94,7 @@ class EmulatorProcess:
 
 def dut_adapter_for(r: ResolvedRun) -> DutAdapter:
     """The adapter that runs this run's DUT."""
-    from dut_adapters.registry import make_adapter
+    from dut_adapters.launch.registry import make_adapter
 
     dut = r.dut
     if dut.external is not None:

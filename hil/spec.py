@@ -234,7 +234,7 @@ def resolve(req: RunRequest) -> ResolvedRun:
             raise ConfigError(f"controller {ctrl!r}: expected one of {', '.join(CONTROLLERS)} (or give dut_cmd)")
         load_nominal_params(req.reference.nominal, dict(req.reference.nominal_set) or None)
     elif dut.dut_cmd is not None:
-        from dut_adapters.registry import adapter_names
+        from dut_adapters.launch.registry import adapter_names
 
         if dut.dut_adapter not in adapter_names():
             raise ConfigError(f"DUT adapter {dut.dut_adapter!r}: expected one of {', '.join(adapter_names())}")

@@ -27,6 +27,7 @@ from typing import Any, Mapping
 
 from hypothesis import strategies as st
 
+from dut_adapters.reference.control import control_laws, controller_names
 from hil_shared.conditions import Condition, Profile
 from plant_emulator.model.params import load_plant_params
 from plant_emulator.model.uncertainty import consistent
@@ -43,9 +44,10 @@ FORCE_FREQUENCY_HZ = (0.2, 2.0)
 DISTURBANCE_AMPLITUDE_M = (0.0, 0.012)
 DISTURBANCE_FREQUENCY_HZ = (0.5, 2.0)
 
-#: the paper's compensated forms and ours (pl+, vlpl+, fl+: the same compensators plus our additions)
-COMPENSATED = ("pt", "vl", "pl", "vlpl", "fl", "pl+", "vlpl+", "fl+")
-ALL_CONTROLLERS = ("pid",) + COMPENSATED
+#: every registered controller (dut_adapters.reference.control.registry): the paper's forms, then ours
+ALL_CONTROLLERS = controller_names()
+#: those that add anything to the PID baseline (the paper's compensators or our additions)
+COMPENSATED = tuple(law.name for law in control_laws() if law.features or law.additions or law.factory)
 
 
 def _band(lo: float, hi: float, log: bool) -> st.SearchStrategy[float]:

@@ -49,6 +49,7 @@ from hypothesis import given, note
 from hypothesis.errors import InvalidArgument
 
 import strategies as S
+from dut_adapters.reference.control import control_laws
 from hil_shared.conditions import condition_toml
 from hil.campaign import load_campaign_data
 
@@ -135,7 +136,7 @@ def check_invariants(result, controller: str) -> None:
 
 
 #: controllers with the paper's load compensators (G_xc1-3: the differentiated loading position)
-LOAD_COMPENSATED = ("vl", "pl", "vlpl", "fl", "pl+", "vlpl+", "fl+")
+LOAD_COMPENSATED = tuple(law.name for law in control_laws() if any(f.startswith("G_xc") for f in law.features))
 
 
 def _has_disturbance(condition) -> bool:

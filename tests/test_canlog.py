@@ -52,7 +52,7 @@ def test_replay_of_a_lockstep_run_gives_the_recorded_plant_response_bit_for_bit(
     code = main(["replay", pid_run.run_dir, "--out", str(tmp_path), "-q", "--json"])
     res = json.loads(capsys.readouterr().out.split("\nrun directory:")[0])
     assert code == 0 and res["outcome"] == "pass", res["reason"]
-    assert res["dut"]["argv"][1:4] == ["-m", "dut_adapters.doubles", "--replay"]
+    assert res["dut"]["argv"][1:4] == ["-m", "dut_adapters.launch.doubles", "--replay"]
     a = read_recording(f"{pid_run.run_dir}/recording.mcap")
     b = read_recording(f"{res['run_dir']}/recording.mcap")
     for col in a.truth_names:

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from dut_adapters.base import DutAdapter
-from dut_adapters.external import ExternalAdapter
-from dut_adapters.process import ProcessAdapter
-from dut_adapters.registry import adapter_names, get_adapter_class, make_adapter
+from dut_adapters.launch.base import DutAdapter
+from dut_adapters.launch.external import ExternalAdapter
+from dut_adapters.launch.process import ProcessAdapter
+from dut_adapters.launch.registry import adapter_names, get_adapter_class, make_adapter
 from hil_shared.bus import BusConfig
 from hil_shared.errors import ConfigError, DutError
 

@@ -10,7 +10,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from dut_plant_double import PlantDouble  # noqa: E402
 
-from dut_adapters.process import ProcessAdapter  # noqa: E402
+from dut_adapters.launch.process import ProcessAdapter  # noqa: E402
 from dut_adapters.reference import reference_argv  # noqa: E402
 from dut_adapters.reference.options import ReferenceOptions  # noqa: E402
 from dut_adapters.reference.calibration import Calibration  # noqa: E402

@@ -1,7 +1,7 @@
 """The emulator's loop against scripted DUTs, in this process on python-can's virtual bus (no processes).
 
 Same code as a real run (session, loop, link, codec, the DUT runtime's node and
-loop); the DUT is a shipped test double (:mod:`dut_adapters.doubles`) running in a
+loop); the DUT is a shipped test double (:mod:`dut_adapters.launch.doubles`) running in a
 thread.  What only separate processes can show lives in ``test_emulator_run.py``.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dut_adapters.doubles import ConstantFirmware, DoubleOptions, ScriptedNode
+from dut_adapters.launch.doubles import ConstantFirmware, DoubleOptions, ScriptedNode
 from hil.inprocess import run_inprocess
 from hil_shared.recording import read_recording
 

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from dut_adapters.process import ProcessAdapter
+from dut_adapters.launch.process import ProcessAdapter
 from hil_shared.bus import BusConfig
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from dut_adapters.doubles import DoubleOptions
+from dut_adapters.launch.doubles import DoubleOptions
 from dut_adapters.reference.options import ReferenceOptions
 from dut_adapters.runtime.options import RuntimeOptions
 from hil_shared import settings

@@ -1,4 +1,4 @@
-"""Firmware as a shared library (dut_adapters/sharedlib.py): the C ABI, the ctypes host, the adapter, a full run.
+"""Firmware as a shared library (dut_adapters/launch/sharedlib.py): the C ABI, the ctypes host, the adapter, a full run.
 
 The ABI structures are compiled from hil_dut.h and compared with the ctypes mirror; a
 probe library built here records what the host hands it; the example PID built as
@@ -23,11 +23,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 from c_kit_support import c_build, run_against_reference_pid  # noqa: E402
 
 from dut_adapters.c import KIT_DIR, CompilerNotFound, find_compiler  # noqa: E402
-from dut_adapters.registry import adapter_names, get_adapter_class, make_adapter  # noqa: E402
+from dut_adapters.launch.registry import adapter_names, get_adapter_class, make_adapter  # noqa: E402
 from dut_adapters.runtime.firmware import WireInputs  # noqa: E402
 from dut_adapters.runtime.node import DutNode  # noqa: E402
 from dut_adapters.runtime.options import RuntimeOptions  # noqa: E402
-from dut_adapters.sharedlib import (  # noqa: E402
+from dut_adapters.launch.sharedlib import (  # noqa: E402
     ABI_STRUCTS,
     FirmwareStepError,
     FwInputs,
@@ -138,7 +138,7 @@ def test_sharedlib_adapter_is_registered_and_starts_the_host_without_a_shell(kit
     assert "sharedlib" in adapter_names() and get_adapter_class("sharedlib") is SharedLibraryAdapter
     adapter = make_adapter("sharedlib", kit.shared_library, fw_args=["--gain=2"], runtime_options=RuntimeOptions(poll=True))
     assert adapter.kind == "sharedlib"
-    assert adapter.argv == [sys.executable, "-m", "dut_adapters.sharedlib", "--poll", "--fw-arg=--gain=2",
+    assert adapter.argv == [sys.executable, "-m", "dut_adapters.launch.sharedlib", "--poll", "--fw-arg=--gain=2",
                             "--library", str(kit.shared_library.resolve())]
     assert adapter.info()["library"] == str(kit.shared_library.resolve())
     with pytest.raises(DutError, match="does not exist"):

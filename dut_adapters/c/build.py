@@ -3,7 +3,7 @@
 :func:`build` generates the codec (``cantools generate_c_source`` on the DBC) and the
 parameter headers (:mod:`.generate`), compiles the kit into ``libhil_dut.a``, links
 the firmware against it into an executable and, if asked, builds the firmware alone
-as a shared library for the Python host (:mod:`dut_adapters.sharedlib`).
+as a shared library for the Python host (:mod:`dut_adapters.launch.sharedlib`).
 
 Everything a build depends on -- the kit and firmware sources, the generated headers,
 the DBC, the cantools version, the compiler's identity and the flags -- goes into one

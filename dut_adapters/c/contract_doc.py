@@ -25,6 +25,7 @@ from hil_shared.errors import ConfigError
 ROOT = Path(__file__).resolve().parents[2]
 DUT_DOC = ROOT / "docs" / "dut.md"
 KIT_DOC = ROOT / "docs" / "c_dut_kit.md"
+CONTROLLERS_DOC = ROOT / "docs" / "controllers.md"
 EXAMPLE_GROUP, EXAMPLE_PORT = "ff11::3a1f:9c2e:51d0:7b44", 53211
 EXAMPLE_RUN_DIR = "runs/table1-1-pid_firmware-20260101-120000-1"
 
@@ -43,7 +44,7 @@ def end(name: str) -> str:
 
 def environment() -> str:
     """The variables a DUT process is started with (ProcessAdapter.environment), with their declarations."""
-    from dut_adapters.process import ProcessAdapter
+    from dut_adapters.launch.process import ProcessAdapter
     from dut_adapters.runtime.options import RuntimeOptions
     from hil_shared import settings
     from hil_shared.bus import PYTHON_CAN_ENV_CHANNEL, PYTHON_CAN_ENV_CONFIG, PYTHON_CAN_ENV_INTERFACE, BusConfig
@@ -170,10 +171,10 @@ def runtime_options() -> str:
 
 
 def abi_layout() -> str:
-    """The firmware ABI's structures, field by field (dut_adapters/sharedlib.py's ctypes mirror of hil_dut.h)."""
+    """The firmware ABI's structures, field by field (dut_adapters/launch/sharedlib.py's ctypes mirror of hil_dut.h)."""
     import ctypes
 
-    from dut_adapters.sharedlib import ABI_STRUCTS
+    from dut_adapters.launch.sharedlib import ABI_STRUCTS
 
     c_types = [(ctypes.c_uint32, "uint32_t"), (ctypes.c_int32, "int32_t"), (ctypes.c_uint64, "uint64_t"),
                (ctypes.c_double, "double"), (ctypes.c_char_p, "const char *"),
@@ -188,11 +189,23 @@ def abi_layout() -> str:
     return "\n".join(rows)
 
 
+def controllers() -> str:
+    """The reference firmware's registered control laws (dut_adapters.reference.control.registry)."""
+    from dut_adapters.reference.control import control_laws
+
+    rows = ["| name | paper form | the paper's compensators | our additions | what it is |", "|---|---|---|---|---|"]
+    for law in control_laws():
+        rows.append(f"| `{law.name}` | {'yes' if law.paper_form else f'no (extends `{law.extends}`)'} | "
+                    f"{', '.join(law.features) or 'none'} | {', '.join(law.additions) or 'none'} | {law.description} |")
+    return "\n".join(rows)
+
+
 #: document -> {section name: renderer}
 SECTIONS: dict[Path, dict[str, Callable[[], str]]] = {
     DUT_DOC: {"environment": environment, "frames": frames, "scales": scales, "datagram": datagram,
               "timeouts": timeouts, "runtime-options": runtime_options},
     KIT_DOC: {"abi-layout": abi_layout},
+    CONTROLLERS_DOC: {"controllers": controllers},
 }
 
 

@@ -1,7 +1,7 @@
 """The bundled reference DUT: the paper's controllers behind the run protocol.
 
 Run it as a process (``python -m dut_adapters.reference --controller pid``); the
-harness starts it through :class:`dut_adapters.process.ProcessAdapter` exactly as
+harness starts it through :class:`dut_adapters.launch.process.ProcessAdapter` exactly as
 it starts real firmware (:func:`reference_argv`).  It is the generic DUT runtime
 (:mod:`dut_adapters.runtime`: protocol, heartbeat, watchdog, report) plus:
 

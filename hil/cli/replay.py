@@ -36,7 +36,7 @@ def request_for(args: argparse.Namespace):
     from hil_shared.run_settings import RunSettings
 
     src = Path(args.source)
-    replay_argv = (sys.executable, "-m", "dut_adapters.doubles", "--replay", str(src.resolve()))
+    replay_argv = (sys.executable, "-m", "dut_adapters.launch.doubles", "--replay", str(src.resolve()))
     given = settings.values_from_args(RunSettings, args)
     if src.is_dir():
         req = RunRequest.of_run(src)

@@ -7,7 +7,7 @@
  * the references that yield F_ref with the other chamber at the tank pressure (Fig. 6).
  * Every number comes from reference_params.h, generated from nominal_params.toml
  * at build time.  Built as an executable with libhil_dut.a, or as a shared library
- * for python -m dut_adapters.sharedlib (it uses nothing of the kit but its header). */
+ * for python -m dut_adapters.launch.sharedlib (it uses nothing of the kit but its header). */
 #include <math.h>
 #include <stdio.h>
 

@@ -6,7 +6,7 @@
  *  1. The firmware ABI (fw_*): what a firmware implements.  The same four
  *     functions serve a firmware linked into an executable with the kit
  *     (libhil_dut.a provides main()) and a firmware built as a shared library
- *     for the Python host (python -m dut_adapters.sharedlib --library libfw.so).
+ *     for the Python host (python -m dut_adapters.launch.sharedlib --library libfw.so).
  *     A shared library needs only this part of the header, not the kit.
  *
  *  2. The kit (hil_*): the DUT side of the run protocol of docs/dut.md --
@@ -38,7 +38,7 @@ extern "C" {
  *
  * The structs are plain C with natural alignment (x86-64 / AArch64 SysV);
  * their layout is part of the ABI and is checked by tests/test_sharedlib_dut.py
- * against the ctypes mirror in dut_adapters/sharedlib.py.  New fields are only
+ * against the ctypes mirror in dut_adapters/launch/sharedlib.py.  New fields are only
  * ever appended, with a new HIL_FW_ABI_VERSION.
  * ====================================================================== */
 

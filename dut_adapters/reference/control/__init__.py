@@ -2,7 +2,8 @@
 
 ``make_controller(name, nominal, period_s)`` with ``name`` in :data:`CONTROLLERS`
 returns a :class:`Controller`; the DUT process shell calls ``update`` once per
-control period with calibrated, filtered :class:`Measurements`.
+control period with calibrated, filtered :class:`Measurements`.  The names are those
+registered in :mod:`.registry` (one module per family of laws in :mod:`.laws`).
 
 A deliberate error for campaigns that must show their thresholds can fail:
 ``make_controller("pl", nominal, dt, sign_error="G_xc3")`` flips that
@@ -13,18 +14,19 @@ from __future__ import annotations
 
 from typing import Iterable, Mapping
 
-from hil_shared.errors import ConfigError
-
 from .base import Commands, Controller, Measurements, saturate
-from .controllers import ADDITIONS, FEATURES, PcdsController
+from .controllers import PcdsController
+from .registry import ControlLaw, control_laws, controller_names, get_law, register
 
 #: the paper's forms, then ours (the paper's compensators plus our additions, docs/controllers.md)
-PAPER_CONTROLLERS = ("pid", "pt", "vl", "pl", "vlpl", "fl")
-OUR_CONTROLLERS = tuple(ADDITIONS)
+PAPER_CONTROLLERS = controller_names(paper_form=True)
+OUR_CONTROLLERS = controller_names(paper_form=False)
 CONTROLLERS = PAPER_CONTROLLERS + OUR_CONTROLLERS
+#: controller -> the paper's compensators it uses
+FEATURES: dict[str, tuple[str, ...]] = {law.name: law.features for law in control_laws()}
 
-__all__ = ["CONTROLLERS", "OUR_CONTROLLERS", "PAPER_CONTROLLERS", "Commands", "Controller", "Measurements",
-           "make_controller", "saturate"]
+__all__ = ["CONTROLLERS", "FEATURES", "OUR_CONTROLLERS", "PAPER_CONTROLLERS", "Commands", "ControlLaw", "Controller",
+           "Measurements", "control_laws", "controller_names", "get_law", "make_controller", "register", "saturate"]
 
 
 def make_controller(name: str, nominal: "NominalParams", period_s: float, *,  # noqa: F821
@@ -36,7 +38,8 @@ def make_controller(name: str, nominal: "NominalParams", period_s: float, *,  # 
     non-positive period, or a ``sign_error``/``comp_gain`` entry naming a
     compensator the controller does not have.
     """
-    if name not in CONTROLLERS:
-        raise ConfigError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
-    return PcdsController(nominal, period_s, FEATURES[name], sign_error=sign_error,
-                          comp_gain=comp_gain, name=name, additions=ADDITIONS.get(name, ()))
+    law = get_law(name)
+    if law.factory is not None:
+        return law.factory(nominal, period_s, law, sign_error=sign_error, comp_gain=comp_gain)
+    return PcdsController(nominal, period_s, law.features, sign_error=sign_error,
+                          comp_gain=comp_gain, name=name, additions=law.additions)

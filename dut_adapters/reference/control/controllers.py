@@ -10,19 +10,13 @@ Structure (paper Figs. 2, 6, 8, 10, 12, 13-15):
   ``p1_ref = (F_ref + A2 p_low)/A1`` for ``F_ref >= 0``, ``p2_ref = (A1 p_low - F_ref)/A2``
   for ``F_ref < 0``.  The two roles are blended with a smoothstep weight over
   ``|F_ref| < blend_band_N``; the blend keeps ``A1 p1_ref - A2 p2_ref = F_ref`` exactly.
-* compensators (feedforward, added before saturation) by controller name:
+* compensators (feedforward, added before saturation): each named controller's set is
+  registered with it (:mod:`.registry`, the modules of :mod:`.laws`): ``pid`` none,
+  ``pt`` G_ff3 (F_ref, and its load-torque part on p1_ref - p2_ref), ``vl`` G_xc1, G_pc1,
+  G_xc2, G_pc2, ``pl`` G_xc3, ``vlpl`` vl + pl, ``fl`` G_ff1, G_ff2, G_ff3 + vl + pl.
 
-  ====== ====================================================
-  pid    none
-  pt     G_ff3 (F_ref, and its load-torque part on p1_ref - p2_ref)
-  vl     G_xc1, G_pc1, G_xc2, G_pc2
-  pl     G_xc3
-  vlpl   vl + pl
-  fl     G_ff1, G_ff2, G_ff3 + vl + pl
-  ====== ====================================================
-
-  The paper's forms above use only the paper's compensators.  Our additions are
-  controllers of their own (:data:`ADDITIONS`): ``pl+``, ``vlpl+``, ``fl+`` are the
+  The paper's forms use only the paper's compensators.  Our additions are
+  controllers of their own (``additions`` of a law): ``pl+``, ``vlpl+``, ``fl+`` are the
   same compensators plus a disturbance observer on the motor + pump shaft
   (:mod:`.observer`: cancels friction and nominal-parameter error online) and, where
   a valve feedforward exists, the valve flow gain scheduled with the orifice law
@@ -42,23 +36,8 @@ from .filters import FilteredLTI
 from .observer import ShaftDisturbanceObserver
 from .pid import PID
 
-FEATURES: dict[str, tuple[str, ...]] = {
-    "pid": (),
-    "pt": ("G_ff3",),
-    "vl": ("G_xc1", "G_pc1", "G_xc2", "G_pc2"),
-    "pl": ("G_xc3",),
-    "vlpl": ("G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
-    "fl": ("G_ff1", "G_ff2", "G_ff3", "G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
-}
-#: our additions beyond the paper, per controller (the paper's compensators are those of the base name)
+#: our additions beyond the paper that a control law can name (:class:`.registry.ControlLaw` ``additions``)
 ADDITION_NAMES = ("shaft_observer", "valve_flow_schedule")
-ADDITIONS: dict[str, tuple[str, ...]] = {
-    "pl+": ("shaft_observer",),
-    "vlpl+": ("shaft_observer", "valve_flow_schedule"),
-    "fl+": ("shaft_observer", "valve_flow_schedule"),
-}
-for _name in ADDITIONS:
-    FEATURES[_name] = FEATURES[_name[:-1]]
 
 
 def smoothstep(x: float) -> float:

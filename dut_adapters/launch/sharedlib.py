@@ -8,12 +8,12 @@ A firmware team builds its control code as ``libfw.so`` exporting the C ABI of
     void fw_on_sensors(const fw_sensors *sensors);       /* optional */
     const char *fw_name(void);                           /* optional */
 
-and runs it with ``python -m dut_adapters.sharedlib --library libfw.so [runtime options]``:
+and runs it with ``python -m dut_adapters.launch.sharedlib --library libfw.so [runtime options]``:
 :class:`SharedLibraryFirmware` loads it with :mod:`ctypes` and plugs it into the DUT
 runtime (:mod:`dut_adapters.runtime`), which speaks the protocol on the bus.  The
 firmware therefore runs in the host process, never inside the harness or the emulator.
 :class:`SharedLibraryAdapter` (registry name ``sharedlib``) is the
-:class:`~dut_adapters.process.ProcessAdapter` that starts that host.
+:class:`~dut_adapters.launch.process.ProcessAdapter` that starts that host.
 
 The ctypes structures below mirror the header field by field;
 ``tests/test_sharedlib_dut.py`` compiles the header and checks every offset and size.
@@ -28,7 +28,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from dut_adapters.process import ProcessAdapter
+from dut_adapters.launch.process import ProcessAdapter
 from dut_adapters.runtime.firmware import Firmware, WireInputs
 from hil_shared.errors import ConfigError, DutError
 from hil_shared.rundir import ENV_RUN_DIR
@@ -170,15 +170,15 @@ def load_firmware(library: str | os.PathLike, fw_args: Sequence[str] = (), run_d
 # ---------------------------------------------------------------------------
 # the host process and its adapter
 
-PROG = "python -m dut_adapters.sharedlib"
+PROG = "python -m dut_adapters.launch.sharedlib"
 
 
 def sharedlib_argv(library: str | os.PathLike, fw_args: Sequence[str] = (), runtime_options=None,
                    python: str | None = None) -> list[str]:
-    """The argv that hosts ``library``: ``python -m dut_adapters.sharedlib --library ...`` (runtime flags added)."""
+    """The argv that hosts ``library``: ``python -m dut_adapters.launch.sharedlib --library ...`` (runtime flags added)."""
     from hil_shared import settings
 
-    argv = [python or sys.executable, "-m", "dut_adapters.sharedlib"]
+    argv = [python or sys.executable, "-m", "dut_adapters.launch.sharedlib"]
     if runtime_options is not None:
         argv += settings.to_argv(runtime_options)
     argv += [f"--fw-arg={a}" for a in fw_args]

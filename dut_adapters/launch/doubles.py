@@ -13,7 +13,7 @@ controller in the loop:
   for it (from a run directory, a recording or a CAN log): the plant side of a
   run replayed open loop (``hil replay``).
 
-``python -m dut_adapters.doubles [--drive V] [--kp K] [--silent-after N] ...`` runs
+``python -m dut_adapters.launch.doubles [--drive V] [--kp K] [--silent-after N] ...`` runs
 one as a process (the bus from ``HIL_CAN_*``, like any DUT).
 """
 
@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         script = settings.load(DoubleOptions, args=args, use_env=False)
         return ScriptedNode(firmware, runtime_options, protocol, send, script)
 
-    return loop.main("python -m dut_adapters.doubles", __doc__.split("\n\n")[0], add, make, argv,
+    return loop.main("python -m dut_adapters.launch.doubles", __doc__.split("\n\n")[0], add, make, argv,
                      make_node=make_node)
 
 

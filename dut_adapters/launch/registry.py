@@ -7,7 +7,7 @@ point in the group ``hil.dut_adapters``::
     [project.entry-points."hil.dut_adapters"]
     jlink = "my_pkg.jlink:JLinkAdapter"
 
-The class must subclass :class:`dut_adapters.base.DutAdapter`.
+The class must subclass :class:`dut_adapters.launch.base.DutAdapter`.
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ ENTRY_POINT_GROUP = "hil.dut_adapters"
 
 #: name -> "module:Class", imported only when used
 BUILTIN_ADAPTERS: dict[str, str] = {
-    "process": "dut_adapters.process:ProcessAdapter",
-    "external": "dut_adapters.external:ExternalAdapter",
-    "sharedlib": "dut_adapters.sharedlib:SharedLibraryAdapter",
+    "process": "dut_adapters.launch.process:ProcessAdapter",
+    "external": "dut_adapters.launch.external:ExternalAdapter",
+    "sharedlib": "dut_adapters.launch.sharedlib:SharedLibraryAdapter",
 }
 
 

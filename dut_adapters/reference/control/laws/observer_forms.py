@@ -1,0 +1,18 @@
+"""Ours beyond the paper (docs/controllers.md): a paper form plus a disturbance observer on the motor + pump
+shaft (:mod:`..observer`) and, where a valve feedforward exists, the valve flow gain scheduled with the
+orifice law at the measured chamber pressure.  Tabled beside the paper form they extend, never held to
+the paper's numbers."""
+
+from . import paper_forms  # noqa: F401 - the forms these extend register first
+from ..registry import ControlLaw, get_law, register
+
+
+def _extend(base: str, additions: tuple[str, ...], why: str) -> None:
+    paper = get_law(base)
+    register(ControlLaw(f"{base}+", f"{base} + {why}", paper_form=False, features=paper.features,
+                        additions=additions, extends=base))
+
+
+_extend("pl", ("shaft_observer",), "shaft disturbance observer")
+_extend("vlpl", ("shaft_observer", "valve_flow_schedule"), "shaft disturbance observer + valve flow scheduling")
+_extend("fl", ("shaft_observer", "valve_flow_schedule"), "shaft disturbance observer + valve flow scheduling")
