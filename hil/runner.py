@@ -29,12 +29,13 @@ from hil.processes import EmulatorProcess, dut_adapter_for
 from hil.progress import Progress
 from hil.spec import ResolvedRun, RunRequest, resolve
 from hil.verdict import Supervision
-from hil_shared.process import exit_text, now_iso, tail
+from hil_shared.process import children_of_this_process, exit_text, now_iso, stop_adopted, tail
 from hil_shared import rundir
 from hil_shared.rundir import RunDir
 from hil import verdict as verdict_mod
 from hil.custody import Custody
 from hil.record_check import recording_problem
+from hil_shared.conditions import redefinition_note
 
 POLL_S = 0.05
 #: disk set aside at the start of a run so that result.json fits even when the run fills the disk
@@ -81,14 +82,15 @@ def run(request: RunRequest, progress: bool | TextIO = False) -> RunResult:
     any directory is made) for an invalid request.
     """
     r = resolve(request)
-    rd = RunDir.create(r.settings.out, f"{r.condition.id}-{r.dut.label()}").hold()
-    try:
-        return _run_resolved(r, rd, progress)
-    finally:
-        rd.release()
+    with _interruptible() as guard:  # from the moment the run directory exists, a signal is an operator stop
+        rd = RunDir.create(r.settings.out, f"{r.condition.id}-{r.dut.label()}").hold()
+        try:
+            return _run_resolved(r, rd, progress, guard)
+        finally:
+            rd.release()
 
 
-def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunResult:
+def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO, guard: "_interruptible") -> RunResult:
     s = r.settings
     bar = Progress.to(progress, f"{r.condition.id} {r.dut.label()} {s.mode}")
     sup = Supervision()
@@ -97,34 +99,39 @@ def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunRes
     emu: EmulatorProcess | None = None
     adapter = None
     custody = Custody(rd)
-    if not rd.reserve(RESULT_RESERVE_BYTES):
-        sup.notes.append(f"could not set {RESULT_RESERVE_BYTES} bytes aside for result.json (the disk is full?)")
-    with _interruptible() as guard:
+    children_before = children_of_this_process()
+    redefined = redefinition_note(r.condition)
+    if redefined:
+        sup.notes.append(redefined)
+        print(f"hil: warning: {redefined}", file=sys.stderr)
+    try:
         try:
+            if not rd.reserve(RESULT_RESERVE_BYTES):
+                sup.notes.append(f"could not set {RESULT_RESERVE_BYTES} bytes aside for result.json (the disk "
+                                 f"is full?)")
+            spec = custody.publish(rundir.SPEC, r.emulator_spec(str(rd.path)).to_json())
+            custody.publish(rundir.RUN_SPEC, r.request.as_json())
+            emu = EmulatorProcess(rd, r.bus.to_env(), spec).start()
+            adapter = dut_adapter_for(r)
             try:
-                spec = custody.publish(rundir.SPEC, r.emulator_spec(str(rd.path)).to_json())
-                custody.publish(rundir.RUN_SPEC, r.request.as_json())
-                emu = EmulatorProcess(rd, r.bus.to_env(), spec).start()
-                adapter = dut_adapter_for(r)
-                try:
-                    adapter.start(r.bus, rd.path, dict(r.dut.dut_env))
-                except DutError as err:
-                    sup.dut_start_failed = str(err)
-                _supervise(r, emu, adapter, sup, t0, bar)
-            finally:
-                _stop_children(r, emu, adapter, sup)
-        except (KeyboardInterrupt, _Interrupted) as err:
-            sup.interrupted = str(err) if isinstance(err, _Interrupted) else "SIGINT"
-            _stop_children(r, emu, adapter, sup)
-        except Exception as err:  # noqa: BLE001 - whatever happened, stop everything and write the result
-            sup.internal_error = f"{type(err).__name__}: {err}"
-            sup.notes.append(traceback.format_exc(limit=5))
-            _stop_children(r, emu, adapter, sup)
-        bar.done()
-        if guard.more:
-            sup.notes.append(f"{guard.more} more signal(s) came while the run was being stopped and written: "
-                             f"counted, not acted on")
-        return _collect(r, rd, custody, emu, adapter, sup, started_at, time.monotonic() - t0)
+                adapter.start(r.bus, rd.path, dict(r.dut.dut_env))
+            except DutError as err:
+                sup.dut_start_failed = str(err)
+            _supervise(r, emu, adapter, sup, t0, bar)
+        finally:
+            _stop_children(r, emu, adapter, sup, children_before)
+    except (KeyboardInterrupt, _Interrupted) as err:
+        sup.interrupted = str(err) if isinstance(err, _Interrupted) else "SIGINT"
+        _stop_children(r, emu, adapter, sup, children_before)
+    except Exception as err:  # noqa: BLE001 - whatever happened, stop everything and write the result
+        sup.internal_error = f"{type(err).__name__}: {err}"
+        sup.notes.append(traceback.format_exc(limit=5))
+        _stop_children(r, emu, adapter, sup, children_before)
+    bar.done()
+    if guard.more:
+        sup.notes.append(f"{guard.more} more signal(s) came while the run was being stopped and written: "
+                         f"counted, not acted on")
+    return _collect(r, rd, custody, emu, adapter, sup, started_at, time.monotonic() - t0)
 
 
 def _supervise(r: ResolvedRun, emu: EmulatorProcess, adapter, sup: Supervision, t0: float, bar: Progress) -> None:
@@ -181,7 +188,8 @@ def _wait_for_dut(adapter, timeout_s: float) -> bool:
         time.sleep(min(TREE_CHECK_S, POLL_S * 4))
 
 
-def _stop_children(r: ResolvedRun, emu: EmulatorProcess | None, adapter, sup: Supervision) -> None:
+def _stop_children(r: ResolvedRun, emu: EmulatorProcess | None, adapter, sup: Supervision,
+                   children_before: set[int] = frozenset()) -> None:
     """Emulator first (its safe stop tells the DUT to exit), then the DUT: its grace to exit, then SIGTERM."""
     s = r.settings
     if emu is not None and emu.poll() is None:
@@ -203,6 +211,11 @@ def _stop_children(r: ResolvedRun, emu: EmulatorProcess | None, adapter, sup: Su
                              f"(pids {', '.join(map(str, strays))})")
         if sup.dut_exit is None:
             sup.dut_exit = adapter.poll()
+    adopted = stop_adopted(children_before, {p for p in (emu.process.pid if emu else None,
+                                                         (adapter.info().get("pid") if adapter else None)) if p})
+    if adopted:
+        sup.notes.append(f"stopped {len(adopted)} process(es) left behind without the run's token (a daemon the DUT "
+                         f"started, re-parented to the harness; pids {', '.join(map(str, adopted))})")
 
 
 def _emulator_summary(emu: EmulatorProcess | None) -> tuple[dict | None, EmulatorSummary | None, str | None]:
@@ -225,7 +238,11 @@ def _collect(r: ResolvedRun, rd: RunDir, custody: Custody, emu, adapter, sup: Su
     raw, summary, problem = _emulator_summary(emu)
     if raw is not None:
         custody.hold(rundir.EMULATOR_SUMMARY, raw)
-    tampered = custody.restore()  # every DUT process is gone: the harness's own copies go back in place
+    try:
+        tampered = custody.restore()  # every DUT process is gone: the harness's own copies go back in place
+    except OSError as err:  # a full disk: the verdict still rests on the copies held
+        tampered = []
+        sup.notes.append(f"the harness's documents could not all be written again: {err.strerror or err}")
     for name in tampered:
         sup.notes.append(f"{name} was changed while the run ran (not by the harness): replaced by the harness's "
                          f"own copy; the verdict rests on that copy")

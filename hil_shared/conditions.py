@@ -302,6 +302,18 @@ def builtin_conditions() -> dict[str, Condition]:
     return load_conditions(BUILTIN_CONDITIONS)
 
 
+def redefinition_note(cond: Condition) -> str | None:
+    """What a run must say when its condition is a built-in id that a user's conditions file redefined
+    (limits included) into something else; None when it is the built-in one (duration and seed aside)."""
+    if not cond.source or Path(cond.source) == BUILTIN_CONDITIONS:
+        return None
+    builtin = builtin_conditions().get(cond.id)
+    if builtin is None or replace(builtin, duration_s=cond.duration_s, seed=cond.seed) == cond:
+        return None
+    return (f"condition {cond.id!r} is the built-in one redefined by {cond.source} (its profiles, window or "
+            f"limits differ from the paper's): results are not comparable with the built-in {cond.id}")
+
+
 PAPER_CONDITION_IDS = ("table1-1", "table1-2", "table2-1", "table2-2", "table3-1", "table3-2")
 
 

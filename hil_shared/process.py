@@ -190,6 +190,43 @@ def _reap(pid: int) -> bool:
     return _proc_stat(pid) is None
 
 
+def children_of_this_process() -> set[int]:
+    """Pids of the live processes whose parent is this one (its own children and, as a subreaper, adopted ones)."""
+    me, out = os.getpid(), set()
+    try:
+        names = os.listdir("/proc")
+    except OSError:
+        return out
+    for name in names:
+        if name.isdigit():
+            st = _proc_stat(int(name))
+            if st is not None and st[1] == me and st[0] not in ("Z", "X"):
+                out.add(int(name))
+    return out
+
+
+def stop_adopted(before: set[int], known: set[int]) -> list[int]:
+    """SIGKILL and reap the children of this process that appeared since ``before`` and are none of ``known``.
+
+    This process is a child subreaper, so a daemon a DUT left behind (double fork,
+    ``setsid``, an emptied environment, hence no token) is re-parented here when its
+    parents exit: it is found as a child nobody started.  Returns their pids.
+    """
+    strays = sorted(children_of_this_process() - set(before) - set(known))
+    for pid in strays:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+    deadline = time.monotonic() + 5.0
+    pending = list(strays)
+    while pending and time.monotonic() < deadline:
+        pending = [pid for pid in pending if not _reap(pid)]
+        if pending:
+            time.sleep(0.02)
+    return strays
+
+
 class ManagedProcess:
     """One child process: ``argv`` (a list; no shell), environment on top of this process's, output files.
 

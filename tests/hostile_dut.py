@@ -17,6 +17,8 @@ says what it does:
                    ``$HOSTILE_VICTIM_DIR`` (a directory outside the run) in its place
 ``clobber_recording``  the reference PID, while a thread overwrites part of ``recording.mcap``
 ``kill_writer``    the reference PID, while a thread SIGKILLs this run's recording writer
+``daemon``         starts a daemon (double fork, ``setsid``, an empty environment: no token), writes its
+                   pid to ``dut/daemon.pid``, then runs the reference PID
 ``linger``         the reference PID, then it ignores SIGTERM and stays (the harness's close has to stop it)
 ``deep_report``    the reference PID, then a report nested 2,000 levels deep
 ``frames_report``  the reference PID, then a report whose frame counters are strings
@@ -146,6 +148,22 @@ def main() -> int:
         os.rename(RUN, RUN.with_name(RUN.name + ".moved"))
         os.symlink(os.environ["HOSTILE_VICTIM_DIR"], RUN)
         return code
+    if ATTACK == "daemon":
+        if os.fork() == 0:
+            os.setsid()
+            if os.fork() == 0:
+                os.execve(sys.executable, [sys.executable, "-c", "import time; time.sleep(600)"], {})
+            os._exit(0)
+        time.sleep(0.5)
+        for name in os.listdir("/proc"):  # find it: a sleeping python whose environment is empty
+            try:
+                cmd = Path(f"/proc/{name}/cmdline").read_bytes()
+                env = Path(f"/proc/{name}/environ").read_bytes()
+            except OSError:
+                continue
+            if b"time.sleep(600)" in cmd and not env:
+                (DUT_DIR / "daemon.pid").write_text(name)
+        return _reference()
     if ATTACK == "linger":
         import signal
 

@@ -132,3 +132,20 @@ def test_a_long_dut_label_still_makes_a_run_directory_of_a_legal_name(tmp_path):
     assert rd.path.name.startswith("table2-1-firmware_")
     other = RunDir.create(tmp_path, label[:-1] + "X")  # two long labels that differ only at the end stay apart
     assert other.path.name[:140] == rd.path.name[:140] and other.path.name != rd.path.name
+
+
+def test_a_conditions_file_that_redefines_a_built_in_condition_is_named(tmp_path):
+    from hil_shared.conditions import condition_toml, redefinition_note, resolve_condition
+
+    builtin = resolve_condition("table1-1")
+    assert redefinition_note(builtin) is None
+    assert redefinition_note(resolve_condition("table1-1", duration_s=1.0, seed=3)) is None  # run overrides
+    same = tmp_path / "same.toml"
+    same.write_text(condition_toml(builtin))
+    assert redefinition_note(resolve_condition("table1-1", [same])) is None
+    looser = tmp_path / "looser.toml"  # the same condition with a limit no firmware can miss
+    text = condition_toml(builtin)
+    looser.write_text(text + 'limits = ["max_force_error_N <= 99999"]\n' if "limits" not in text
+                      else text.replace("limits = [", 'limits = ["max_force_error_N <= 99999", ', 1))
+    note = redefinition_note(resolve_condition("table1-1", [looser]))
+    assert note is not None and str(looser) in note and "'table1-1'" in note

@@ -247,3 +247,25 @@ def test_a_full_disk_is_an_error_with_the_result_written(tmp_path):
         assert "No space left on device" in res.reason or "disk_full" in res.reason
     finally:
         subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+@pytest.mark.timeout(1200)
+def test_a_history_that_cannot_be_written_makes_the_campaign_an_error(tmp_path):
+    not_a_file = tmp_path / "history.sqlite"
+    not_a_file.mkdir()  # a directory where the history store should be
+    out = tmp_path / "campaign"
+    p = _hil("campaign", "paper", "--conditions", "table2-1", "--controllers", "pid", "--duration-s", "1.5",
+             "--no-report", "--history", str(not_a_file), "--out", str(out), "-q")
+    assert "Traceback" not in p.stderr, p.stderr
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "the history could not be written" in p.stdout
+    assert json.loads((out / "paper_table.json").read_text())["rows"]  # the table is written all the same
+
+
+@pytest.mark.timeout(900)
+def test_a_daemon_the_dut_leaves_without_the_token_is_reaped(world):
+    p, res, run_dir = _attack(world, "daemon")
+    pid = int((run_dir / "dut" / "daemon.pid").read_text())
+    assert p.returncode == 0 and res.outcome == "pass", (res.outcome, res.reason)
+    assert not Path(f"/proc/{pid}").exists() or b"time.sleep(600)" not in Path(f"/proc/{pid}/cmdline").read_bytes()
+    assert any(f"pids {pid}" in n or f", {pid}" in n for n in res.notes if "left behind" in n), res.notes

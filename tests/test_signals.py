@@ -98,7 +98,8 @@ def _run_dirs(out: Path) -> list[Path]:
 
 
 def _running(out: Path) -> bool:
-    return any((d / "emulator.stdout").exists() and (d / "emulator.stdout").stat().st_size > 0 for d in _run_dirs(out))
+    """A run (of a campaign too: its runs are in ``out/runs``) is under way: its emulator prints progress."""
+    return any(f.stat().st_size > 0 for f in out.glob("**/emulator.stdout")) if out.exists() else False
 
 
 def _closing(out: Path) -> bool:
@@ -169,10 +170,8 @@ def test_ctrl_c_to_a_two_job_campaign_stops_its_queue_and_writes_the_table(tmp_p
     assert len(rows) >= 4
     assert any(r.startswith("not_run") for r in reasons), reasons  # the queued cells never started
     assert table["verdict"]["line"].startswith("campaign INTERRUPTED"), table["verdict"]["line"]
-    for r in rows:
-        if r.get("run_dir") and not str(r.get("reason") or "").startswith("not_run"):
-            run = out / r["run_dir"] if not Path(r["run_dir"]).is_absolute() else Path(r["run_dir"])
-            assert (run / "result.json").is_file(), r
+    for run in _run_dirs(out / "runs"):  # every cell that started wrote its result
+        assert json.loads((run / "result.json").read_text())["reason_code"] in (None, "limits", "operator_stop"), run
     db = sqlite3.connect(out / "history.sqlite")
     stored = [row[0] or "" for row in db.execute("SELECT reason FROM cells")]
     db.close()
@@ -187,6 +186,6 @@ def test_sigterm_to_a_campaign_at_start_up_ends_130_with_a_table(tmp_path):
     _send(p, signal.SIGTERM, 1)
     _finish(p, marker)
     assert p.returncode == 130
-    if _run_dirs(out):  # a campaign that started cells wrote its table
+    if _run_dirs(out / "runs"):  # a campaign that started cells wrote its table
         rows = json.loads((out / "paper_table.json").read_text())["rows"]
         assert all(str(r.get("reason") or "").startswith(("operator_stop", "not_run")) for r in rows), rows
