@@ -71,7 +71,9 @@ CREATE TABLE IF NOT EXISTS cells (
     harness_version TEXT,
     outcome TEXT NOT NULL,
     reason TEXT,
-    run_dir TEXT
+    run_dir TEXT,
+    dut_name TEXT,
+    cell_key TEXT
 );
 CREATE TABLE IF NOT EXISTS metrics (
     cell_id INTEGER NOT NULL REFERENCES cells(id),
@@ -81,6 +83,8 @@ CREATE TABLE IF NOT EXISTS metrics (
 );
 CREATE INDEX IF NOT EXISTS cells_series ON cells (firmware, condition, controller, seed, mode);
 """
+#: columns added to ``cells`` after schema 1 was first written (added to older files when opened)
+_ADDED_COLUMNS = (("dut_name", "TEXT"), ("cell_key", "TEXT"))
 
 
 @dataclass(frozen=True)
@@ -130,6 +134,10 @@ class CellRecord:
     run_dir: str | None = None
     harness_version: str | None = None
     metrics: dict[str, float] = field(default_factory=dict)
+    #: the DUT's name as people know it (``--dut-name``, a campaign file's firmware name)
+    dut_name: str | None = None
+    #: a campaign-file cell's key (firmware/condition/seed/plant/faults): what ``--baseline history:`` matches
+    cell_key: str | None = None
 
 
 def firmware_identity(result: Any, firmware_version: str | None = None) -> tuple[str, str | None]:
@@ -144,7 +152,8 @@ def firmware_identity(result: Any, firmware_version: str | None = None) -> tuple
     dut = getattr(result, "dut", None)
     argv = list(getattr(dut, "argv", None) or [])
     report = getattr(dut, "report", None)
-    reported = getattr(report, "version", None) if report is not None else None
+    reported = getattr(dut, "firmware_version", None) or (getattr(report, "version", None)
+                                                           if report is not None else None)
     if not argv or "dut_adapters.reference" in argv:
         return "reference", firmware_version or reported or __version__
     return shlex.join(argv), firmware_version or reported
@@ -168,6 +177,7 @@ def record_from_result(result: Any, *, controller: str | None = None, firmware_v
     ctrl = controller or getattr(getattr(result, "dut", None), "controller", None) or \
         getattr(getattr(result, "dut", None), "label", None) or "?"
     return CellRecord(firmware=fw, firmware_version=version, condition=result.condition, controller=ctrl,
+                      dut_name=getattr(getattr(result, "dut", None), "name", None),
                       seed=result.seed, mode=result.mode, outcome=result.outcome, reason=result.reason,
                       run_dir=result.run_dir, harness_version=(result.versions or {}).get("pcds-hil") or __version__,
                       metrics=metrics)
@@ -194,6 +204,11 @@ class History:
             elif row[0] != str(SCHEMA_VERSION):
                 raise ConfigError(f"history {self.path}: schema {row[0]} is not understood (this harness "
                                   f"writes schema {SCHEMA_VERSION})")
+            have = {r[1] for r in self.db.execute("PRAGMA table_info(cells)")}
+            with self.db:
+                for name, typ in _ADDED_COLUMNS:
+                    if name not in have:
+                        self.db.execute(f"ALTER TABLE cells ADD COLUMN {name} {typ}")
         except sqlite3.DatabaseError as err:
             self.db.close()
             raise ConfigError(f"history {self.path}: not a history store: {err}") from None
@@ -224,9 +239,10 @@ class History:
             for r in records:
                 c = self.db.execute(
                     "INSERT INTO cells (session_id, firmware, firmware_version, condition, controller, seed, mode, "
-                    "harness_version, outcome, reason, run_dir) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "harness_version, outcome, reason, run_dir, dut_name, cell_key) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (sid, r.firmware, r.firmware_version, r.condition, r.controller, r.seed, r.mode,
-                     r.harness_version or __version__, r.outcome, r.reason, r.run_dir))
+                     r.harness_version or __version__, r.outcome, r.reason, r.run_dir, r.dut_name, r.cell_key))
                 self.db.executemany("INSERT INTO metrics VALUES (?, ?, ?)",
                                     [(c.lastrowid, k, float(v)) for k, v in r.metrics.items()
                                      if finite_number(v) is not None])
@@ -244,14 +260,15 @@ class History:
         """Every cell of every session, oldest session first, with its metrics."""
         rows = self.db.execute(
             "SELECT c.id, c.session_id, s.started_at, s.label, c.firmware, c.firmware_version, c.condition, "
-            "c.controller, c.seed, c.mode, c.harness_version, c.outcome, c.reason, c.run_dir "
+            "c.controller, c.seed, c.mode, c.harness_version, c.outcome, c.reason, c.run_dir, c.dut_name, c.cell_key "
             "FROM cells c JOIN sessions s ON s.id = c.session_id ORDER BY c.session_id, c.id").fetchall()
         metrics: dict[int, dict[str, float]] = {}
         for cell_id, name, value in self.db.execute("SELECT cell_id, name, value FROM metrics"):
             metrics.setdefault(cell_id, {})[name] = value
         return [Point(session_id=r[1], started_at=r[2], session_label=r[3], firmware=r[4], firmware_version=r[5],
                       condition=r[6], controller=r[7], seed=r[8], mode=r[9], harness_version=r[10], outcome=r[11],
-                      reason=r[12], run_dir=r[13], metrics=metrics.get(r[0], {})) for r in rows]
+                      reason=r[12], run_dir=r[13], metrics=metrics.get(r[0], {}), dut_name=r[14],
+                      cell_key=r[15]) for r in rows]
 
 
 @dataclass
@@ -264,11 +281,15 @@ class Point(CellRecord):
 
     @property
     def series(self) -> tuple:
+        if self.cell_key:  # a campaign-file cell: plant variant and fault schedule are part of the series
+            return (self.firmware, self.condition, self.controller, self.seed, self.mode, self.cell_key)
         return (self.firmware, self.condition, self.controller, self.seed, self.mode)
 
 
 def series_label(key: tuple) -> str:
-    firmware, condition, controller, seed, mode = key
+    firmware, condition, controller, seed, mode = key[:5]
+    if len(key) > 5:  # a campaign-file cell: its key names firmware, condition, seed, plant and faults
+        return f"{key[5]} {mode or ''}".rstrip()
     fw = "" if firmware == "reference" else f" [{firmware}]"
     return f"{condition}/{controller} seed {seed if seed is not None else '-'} {mode or ''}".rstrip() + fw
 

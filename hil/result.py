@@ -92,10 +92,11 @@ def summary_table(res: RunResult) -> str:
     fp = res.frames.get("plant") or {}
     fd = res.frames.get("dut") or {}
     dut = res.dut
-    dut_name = dut.controller or " ".join(dut.argv or []) or dut.adapter
+    dut_cmd = dut.controller or " ".join(dut.argv or []) or dut.adapter
     rows = [
         ("condition", res.condition),
-        ("DUT", dut_name),
+        ("DUT", f"{dut.name or dut.label or '-'} {dut.firmware_version or ''}".strip()),
+        ("DUT command", dut_cmd),
         ("mode", res.mode),
         ("duration", f"{_fmt(res.duration_s, '{:.3f}')} s simulated"),
         ("steps done / answered", f"{_fmt(res.steps.done)} / {_fmt(res.steps.answered)}"),

@@ -191,7 +191,8 @@ def _collect(r: ResolvedRun, rd: RunDir, emu, adapter, sup: Supervision, started
     sup.dut_stderr_tail = tail(rd.dut_stderr)
     sup.emulator_stderr_tail = tail(rd.emulator_stderr)
     info = adapter.info() if adapter is not None else {"adapter": r.dut.dut_adapter}
-    dut = DutInfo(adapter=info.get("adapter"), label=r.dut.label(),
+    dut = DutInfo(adapter=info.get("adapter"), label=r.dut.label(), name=r.dut.label(),
+                  firmware_version=r.dut.firmware_version or (report.version if report is not None else None),
                   controller=None if (r.dut.dut_cmd or r.dut.external or r.dut.dut_lib) else (r.dut.controller
                                                                             or r.request.reference.controller),
                   argv=info.get("argv"), pid=info.get("pid"), exit_code=info.get("exit_code"),

@@ -49,6 +49,12 @@ class DutChoice:
                                scopes=H, metavar="NAME")
     dut_env: Mapping[str, Any] = setting({}, "extra environment variables for the DUT process", kind="json",
                                          type=dict, cli=False, scopes=H)
+    dut_name: str | None = setting(None, "the DUT's name as people know it (run-directory name, tables, report "
+                                   "header, history; default: derived from the command or controller)", type=str,
+                                   scopes=H, metavar="NAME")
+    firmware_version: str | None = setting(None, "the firmware's version string (tables, report header, history; "
+                                           "default: the version the DUT reports in dut_report.json)", type=str,
+                                           scopes=H, metavar="TEXT")
     #: reference DUT: busy-poll the bus (None: in lockstep when the run has the machine to itself)
     dut_poll: bool | None = setting(None, "reference DUT: busy-poll the bus (default: in lockstep)", type=bool,
                                     cli=False, scopes=H)
@@ -61,7 +67,9 @@ class DutChoice:
                               f"(got {', '.join(given)})")
 
     def label(self) -> str:
-        """Short name of the DUT for directory names and tables."""
+        """Short name of the DUT for directory names and tables (``dut_name`` when given)."""
+        if self.dut_name:
+            return self.dut_name
         if self.dut_cmd:
             return Path(self.dut_cmd[-1] if len(self.dut_cmd) > 1 else self.dut_cmd[0]).stem or "dut"
         if self.external:

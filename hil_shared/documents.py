@@ -301,6 +301,10 @@ class Measurement:
 class DutInfo:
     adapter: str | None = None
     label: str | None = None
+    #: the DUT's name as people know it (``--dut-name``; else the label)
+    name: str | None = None
+    #: the firmware's version (``--firmware-version``; else the one its report gives)
+    firmware_version: str | None = None
     controller: str | None = None
     argv: list[str] | None = None
     pid: int | None = None

@@ -37,6 +37,8 @@ class Firmware(ABC):
     """
 
     name = "firmware"
+    #: the firmware's version string, reported in ``dut_report.json`` (None: not stated)
+    version: str | None = None
 
     def start(self, period_s: float) -> None:
         """Called once before the first step."""

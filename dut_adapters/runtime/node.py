@@ -266,6 +266,7 @@ class DutNode:
         out = {
             "format": DUT_REPORT_FORMAT,
             "name": self.firmware.name,
+            "version": getattr(self.firmware, "version", None),
             "pid": os.getpid(),
             "exit_reason": self.exit_reason,
             "exit_code": exit_code,

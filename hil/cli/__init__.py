@@ -21,7 +21,8 @@ from hil.verdict import EXIT_CODES_HELP, EXIT_CONFIG, EXIT_ERROR, EXIT_INTERRUPT
 #: subcommand name -> module (under hil.cli) and one line of help
 SUBCOMMANDS = {
     "run": ("run", "run one condition against a DUT; writes a run directory and judges it"),
-    "campaign": ("campaign", "run a campaign of the paper's experiments (hil campaign paper ...)"),
+    "campaign": ("campaign", "run a campaign file (firmware x conditions x seeds x plants x faults; --plan, "
+                          "--baseline) or the paper campaign (hil campaign paper)"),
     "conditions": ("conditions", "list the known conditions and their limits"),
     "emulate": ("emulate", "run the plant emulator alone (the harness's own child process)"),
     "view": ("view", "open a run's recording in the rerun viewer"),

@@ -17,6 +17,8 @@ from hil_shared import settings
 from hil_shared.run_settings import RunSettings
 
 REFERENCE_FLAGS = ("nominal", "nominal_set")
+#: options of a campaign file that a single run takes too (declared once, in FileCampaignSettings)
+JUDGING_FLAGS = ("baseline", "baseline_limit", "junit")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -25,6 +27,9 @@ def configure(p: argparse.ArgumentParser) -> None:
 
     settings.add_arguments(p, RunSettings, scope="harness", title="run")
     settings.add_arguments(p, ReferenceOptions, only=REFERENCE_FLAGS, title="reference DUT")
+    from hil.campaign.runner import FileCampaignSettings
+
+    settings.add_arguments(p, FileCampaignSettings, only=JUDGING_FLAGS, title="judging")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
     p.add_argument("--json", action="store_true", help="print result.json instead of the summary")
     settings.add_arguments(p, DutChoice, title="DUT (give one of --controller, --dut-cmd, --dut-lib, --external; "
@@ -48,7 +53,28 @@ def run(args: argparse.Namespace) -> int:
     from hil.result import summary_table, verdict_line
     from hil.runner import run as run_one
 
+    from hil.campaign.runner import FileCampaignSettings
+
+    judging = settings.load(FileCampaignSettings, args=args, use_env=False, where="hil run")
+    baseline = limits = None
+    if judging.baseline:  # refused before the run starts when it cannot be read
+        from hil.campaign.baseline import DEFAULT_RELATIVE, load_baseline, relative_limits
+
+        baseline = load_baseline(judging.baseline)
+        limits = relative_limits(judging.baseline_limit or DEFAULT_RELATIVE)
+    elif judging.baseline_limit:
+        from hil_shared.errors import ConfigError
+
+        raise ConfigError("hil run: --baseline-limit needs --baseline RUN_DIR")
     res = run_one(request_from_args(args), progress=not args.quiet)
+    if baseline is not None:
+        from hil.campaign.baseline import judge_run
+
+        res = judge_run(res, baseline, limits)
+    if judging.junit:
+        from hil.junit import run_case, write_junit
+
+        write_junit(judging.junit, f"hil run {res.condition}", [run_case(res)])
     if args.json:
         print(json.dumps(res.to_json(), indent=2))
     else:

@@ -1,0 +1,183 @@
+"""Campaign files: parsing and its errors, the matrix they expand to, limits per layer, the plan, relative limits.
+
+No runs here (the campaign runs are in test_campaigns/test_campaign_file_runs.py).
+"""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from hil.campaign.baseline import Baseline, BaselineCell, compare, relative_limits
+from hil.campaign.examples import NIGHTLY
+from hil.campaign.file import load_campaign_file, parse_relative
+from hil.campaign.matrix import expand, plan_text, plant_variants
+from hil_shared.errors import ConfigError
+
+FW = str(Path(__file__).resolve().parent / "fw_scaled_pid.py")
+
+
+def write(tmp_path: Path, body: str, name: str = "c.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(body))
+    return p
+
+
+MATRIX = f"""
+version = 1
+name = "acme-nightly"
+duration_s = 1.5
+seeds = [0, 1]
+conditions = ["table1-1", "table2-1", "table3-1"]
+
+[[firmware]]
+name = "acme"
+cmd = ["{{python}}", "{FW}", "--gain-scale", "1.0"]
+version = "2.0.0"
+
+[[plant]]
+name = "band"
+draws = 2
+seed = 7
+
+[[faults]]
+name = "none"
+[[faults]]
+name = "drop"
+faults = [{{ kind = "bus", message = "ForceSetpoint", mode = "drop", fraction = 0.02, at_s = 0.5 }}]
+
+[limits]
+pressure_max_Pa = "<= 9.5e6"
+[limits.condition.table2-1]
+max_force_error_N = "<= 300"
+[[limits.cell]]
+where = {{ plant = "band-1", condition = "table2-1", faults = "drop" }}
+max_force_error_N = "<= 320"
+
+[baseline]
+max_force_error_N = "<= 1.05 x baseline"
+"""
+
+
+def test_the_matrix_is_firmware_x_conditions_x_seeds_x_plants_x_faults(tmp_path):
+    cf = load_campaign_file(write(tmp_path, MATRIX))
+    cells = expand(cf, tmp_path / "out")
+    assert len(cells) == 1 * 3 * 2 * 2 * 2
+    assert len({c.key for c in cells}) == 24 and len({c.cell_id for c in cells}) == 24
+    assert cells[0].key == "acme/table1-1/s0/band-0/none"
+    assert cells[-1].key == "acme/table3-1/s1/band-1/drop"
+    for c in cells:
+        s, d = c.request.settings, c.request.dut
+        assert d.dut_cmd == (sys.executable, FW, "--gain-scale", "1.0")  # {python} is this interpreter
+        assert d.dut_name == "acme" and d.firmware_version == "2.0.0" and d.label() == "acme"
+        assert s.seed == c.labels["seed"] and s.duration_s == 1.5 and s.mode == "lockstep"
+        assert s.condition == c.labels["condition"]
+        assert Path(s.out) == tmp_path / "out" / "cells" / c.cell_id
+        assert list(s.faults) == ([] if c.labels["faults"] == "none" else
+                                  [{"kind": "bus", "message": "ForceSetpoint", "mode": "drop", "fraction": 0.02,
+                                    "at_s": 0.5}])
+
+
+def test_plant_draws_are_the_uncertainty_bands_seeded_draws(tmp_path):
+    from plant_emulator.model.uncertainty import draw_variants
+
+    cf = load_campaign_file(write(tmp_path, MATRIX))
+    variants = plant_variants(cf)
+    assert [v[0] for v in variants] == ["band-0", "band-1"]
+    assert [v[2] for v in variants] == draw_variants(2, seed=7)
+    assert variants[0][2] != variants[1][2]
+    by_plant = {c.labels["plant"]: dict(c.request.settings.plant_set) for c in expand(cf, tmp_path)}
+    assert by_plant["band-1"] == draw_variants(2, seed=7)[1]
+
+
+def test_limits_layer_condition_then_campaign_then_condition_then_cell(tmp_path):
+    cf = load_campaign_file(write(tmp_path, MATRIX))
+    cells = {c.key: c for c in expand(cf, tmp_path)}
+    assert cells["acme/table1-1/s0/band-0/none"].request.settings.limit == ("pressure_max_Pa <= 9.5e+06",)
+    assert cells["acme/table2-1/s0/band-0/drop"].request.settings.limit == (
+        "pressure_max_Pa <= 9.5e+06", "max_force_error_N <= 300")
+    assert cells["acme/table2-1/s1/band-1/drop"].request.settings.limit == (
+        "pressure_max_Pa <= 9.5e+06", "max_force_error_N <= 320")
+    from hil.spec import resolve
+
+    lims = {lim.name: lim for lim in resolve(cells["acme/table2-1/s1/band-1/drop"].request).limits}
+    assert lims["max_force_error_N"].value == 320.0  # the cell's limit replaced the condition's 380
+    assert lims["rms_force_error_N"].value == 160.0  # the condition's own limit stays
+    assert lims["safe_stop"].value == 0.0  # the defaults for every run stay
+
+
+def test_plan_lists_every_cell_and_an_estimate(tmp_path):
+    cf = load_campaign_file(write(tmp_path, MATRIX))
+    cells = expand(cf, tmp_path)
+    text = plan_text(cf, cells, jobs=2, probe_s=0.12)
+    lines = [ln for ln in text.splitlines() if ln.startswith("  ") and ln.split()[0].isdigit()]
+    assert len(lines) == 24
+    assert "acme 2.0.0 = " in text and FW in text
+    assert "36.0 s simulated in 24 cells, 2 at a time" in text
+    assert "max_force_error_N <= 1.05 x baseline" in text
+
+
+def test_version_cmd_runs_once_and_its_first_line_is_the_version(tmp_path):
+    body = MATRIX.replace('version = "2.0.0"', f'version_cmd = ["{{python}}", "{FW}", "--print-version", '
+                                                f'"--fw-version", "3.1.4-rc2"]')
+    cf = load_campaign_file(write(tmp_path, body))
+    cells = expand(cf, tmp_path)
+    assert {c.request.dut.firmware_version for c in cells} == {"3.1.4-rc2"}
+
+
+def test_a_version_cmd_that_fails_is_a_configuration_error(tmp_path):
+    body = MATRIX.replace('version = "2.0.0"', 'version_cmd = ["{python}", "-c", "import sys; sys.exit(3)"]')
+    cf = load_campaign_file(write(tmp_path, body))
+    with pytest.raises(ConfigError, match="version_cmd exited 3"):
+        expand(cf, tmp_path)
+
+
+@pytest.mark.parametrize("change, message", [
+    (("version = 1", "version = 7"), "version = 7; expected 1"),
+    (('name = "acme-nightly"', 'name = "acme nightly"'), "expected a name"),
+    (('seeds = [0, 1]', 'seeds = [0, 0]'), "a seed appears twice"),
+    (('"table3-1"]', '"table9-9"]'), "table9-9"),
+    (('version = "2.0.0"', 'version = "2.0.0"\ncontroller = "pid"'), "exactly one of cmd"),
+    (('draws = 2\nseed = 7', 'seed = 7'), "only with draws"),
+    (('[limits]\n', '[limits]\nmax_force_error = "<= 3"\n'), "no measurement 'max_force_error'"),
+    (('max_force_error_N = "<= 1.05 x baseline"', 'max_force_error_N = "about the same"'), "OP \\[FACTOR x\\]"),
+    (('[[plant]]', 'colour = "red"\n[[plant]]'), "unknown top-level key|unknown key"),
+    (('where = { plant = "band-1"', 'where = { rig = "band-1"'), "unknown key\\(s\\) rig"),
+    (('[limits.condition.table2-1]', '[limits.condition.table2-2]'), "not a condition of this campaign"),
+])
+def test_bad_campaign_files_are_refused_naming_the_key(tmp_path, change, message):
+    old, new = change
+    assert old in MATRIX
+    with pytest.raises(ConfigError, match=message):
+        load_campaign_file(write(tmp_path, MATRIX.replace(old, new, 1)))
+
+
+def test_relative_limits_parse_and_judge_against_the_same_cell():
+    lim = parse_relative("max_force_error_N", "<= 1.05 x baseline + 2", "here")
+    assert (lim.op, lim.factor, lim.offset) == ("<=", 1.05, 2.0)
+    assert lim.bound(100.0) == pytest.approx(107.0)
+    assert relative_limits(["rms_force_error_N<=baseline - 1"])[0].offset == -1.0
+    base = Baseline("b", {"fw/c/s0/p/f": BaselineCell("fw/c/s0/p/f", "pass", {"max_force_error_N": 100.0})},
+                    firmware=("fw",))
+    [ok] = compare({"max_force_error_N": 106.9}, base.cell("fw/c/s0/p/f"), [lim])
+    [bad] = compare({"max_force_error_N": 107.1}, base.cell("fw/c/s0/p/f"), [lim])
+    [missing] = compare({"max_force_error_N": 50.0}, base.cell("fw/c/s1/p/f"), [lim])
+    assert (ok.outcome, bad.outcome, missing.outcome) == ("pass", "fail", "fail")
+    assert missing.why == "the baseline has no such cell"
+    # last release's campaign under another firmware name: matched by the rest of the key
+    assert base.cell("fw-next/c/s0/p/f") is base.cells["fw/c/s0/p/f"]
+
+
+def test_the_shipped_example_is_a_complete_campaign_file(tmp_path):
+    cf = load_campaign_file(NIGHTLY)
+    cells = expand(cf, tmp_path)
+    assert {c.labels["condition"] for c in cells} == {"table1-1", "table2-1", "step-500"}
+    assert {c.labels["plant"] for c in cells} == {"nominal", "band-0", "band-1"}
+    assert len(cells) == 1 * 3 * 2 * 3 * 2 and cf.baseline
+    from hil.spec import resolve
+
+    for c in cells[:: 7]:
+        resolve(c.request)  # every setting of the example is one the harness accepts
