@@ -7,6 +7,7 @@ A firmware team builds its control code as ``libfw.so`` exporting the C ABI of
     int  fw_step(const fw_inputs *in, fw_outputs *out);  /* required */
     void fw_on_sensors(const fw_sensors *sensors);       /* optional */
     const char *fw_name(void);                           /* optional */
+    const char *fw_version(void);                        /* optional */
 
 and runs it with ``python -m dut_adapters.sharedlib --library libfw.so [runtime options]``:
 :class:`SharedLibraryFirmware` loads it with :mod:`ctypes` and plugs it into the DUT
@@ -109,6 +110,7 @@ class SharedLibraryFirmware(Firmware):
             raw = name_fn()
             fw_name = raw.decode("utf-8", "replace") if raw else None
         self.name = fw_name or self.path.stem
+        self.version = self._text_symbol("fw_version")
         self.fw_args = [str(a) for a in fw_args]
         self.run_dir = run_dir
         self._in, self._out, self._sensors = FwInputs(), FwOutputs(), FwSensors()
@@ -117,6 +119,15 @@ class SharedLibraryFirmware(Firmware):
         self._in_ref, self._out_ref = ctypes.byref(self._in), ctypes.byref(self._out)
         self._sensors_ref = ctypes.byref(self._sensors)
         self._keep: list = []  # buffers fw_config points into, alive as long as the firmware
+
+    def _text_symbol(self, name: str, max_chars: int = 200) -> str | None:
+        """The text an optional ``const char *name(void)`` returns (bounded; None when absent or NULL)."""
+        fn = _symbol(self._lib, name, self.path, False)
+        if fn is None:
+            return None
+        fn.argtypes, fn.restype = [], ctypes.c_char_p
+        raw = fn()
+        return raw[:max_chars].decode("utf-8", "replace") if raw else None
 
     def start(self, period_s: float) -> None:
         argv = [os.fsencode(a) for a in [str(self.path), *self.fw_args]]

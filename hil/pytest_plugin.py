@@ -21,8 +21,10 @@ Options (group ``hil``)
                             where the ``hil_executor`` fixture runs cells (the fuzz
                             campaign's runs; hil/campaign/executors.py)
 
-Markers: ``hil_campaign``, ``hil_realtime``, ``hil_socketcan`` (see
-``pytest --markers``).
+Markers: ``hil`` (the test is one run: ``@pytest.mark.hil(condition=..., limits=[...])`` with the
+``hil_result`` fixture), ``hil_campaign``, ``hil_realtime``, ``hil_socketcan`` (see
+``pytest --markers``).  ``hil.testing.campaign_cells(FILE)`` turns a campaign file into test
+parameters, one per cell, run by the ``hil_run_cell`` fixture.  docs/pytest.md has them all.
 
 Fixtures
     ``hil_run(condition, dut="pid", **settings)`` runs one condition against
@@ -64,6 +66,8 @@ _MARKERS = {
                     "(one of the paper's conditions or a fuzz/fault campaign)",
     "hil_realtime": "needs realtime mode (wall-clock 1 kHz ticks; sensitive to machine load)",
     "hil_socketcan": "needs a SocketCAN interface (vcan0 or a real bus)",
+    "hil": "hil(condition=ID, dut='pid', limits=[...], **settings): the test is one run of the harness; "
+           "the hil_result fixture runs it and fails the test unless the run passes (docs/pytest.md)",
 }
 
 _RUNS = pytest.StashKey[list]()      # item -> [Path, ...] run directories
@@ -109,6 +113,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                     help="where the hil_executor fixture runs cells: local (default) or dask")
     group.addoption("--hil-scheduler", default=None, metavar="ADDRESS",
                     help="dask scheduler, e.g. tcp://host:8786 (default: a LocalCluster on this machine)")
+    group.addoption("--hil-baseline", default=None, metavar="DIR",
+                    help="judge the runs of hil_result and hil_run_cell against this baseline too (a campaign "
+                         "or run directory, or history:FILE[#SESSION]; docs/campaigns.md)")
     group.addoption("--hil-dut-cmd", default=None, metavar="CMD",
                     help="your DUT's command line for campaigns that accept one (split like a shell "
                          "would, run without a shell); default: the reference controllers")
@@ -212,6 +219,85 @@ def hil_run(request: pytest.FixtureRequest, hil_out: Path) -> Callable[..., Any]
         result = hil.run(condition, dut=dut, **kwargs)
         _remember(item, result.run_dir)
         return result
+
+    return run
+
+
+def _judge(item: pytest.Item, result: Any, relative: Any = None) -> Any:
+    """``result`` judged against ``--hil-baseline`` too, when one is given (the comparisons join result.json)."""
+    source = item.config.getoption("--hil-baseline", None)
+    if not source:
+        return result
+    from hil.campaign.baseline import DEFAULT_RELATIVE, load_baseline, relative_limits
+
+    base = load_baseline(source)
+    lims = relative if relative else relative_limits(DEFAULT_RELATIVE)
+    if base.single is None:
+        key = getattr(item, "_hil_cell_key", None)
+        from dataclasses import replace
+
+        base = replace(base, single=base.cell(key) if key else None)
+        if base.single is None:
+            pytest.fail(f"--hil-baseline {source}: no cell {key!r} there to compare with", pytrace=False)
+    from hil.campaign.baseline import judge_run
+
+    return judge_run(result, base, lims)
+
+
+def _must_pass(result: Any, what: str) -> Any:
+    if result.outcome != "pass":
+        pytest.fail(f"{what}: {result.outcome.upper()}: {result.reason}", pytrace=False)
+    return result
+
+
+@pytest.fixture
+def hil_result(request: pytest.FixtureRequest, hil_run: Callable[..., Any]) -> Any:
+    """The run the test's ``@pytest.mark.hil(condition=..., dut=..., limits=[...], **settings)`` asks for.
+
+    Runs it once for the test and returns its :class:`hil.RunResult`; the test fails (with the run's
+    reason) unless the run passes its limits, and, with ``--hil-baseline``, its baseline comparisons.
+    ``@pytest.mark.hil(..., check=False)`` returns a result that did not pass instead of failing.
+    """
+    marker = request.node.get_closest_marker("hil")
+    if marker is None:
+        raise pytest.UsageError(f"{request.node.nodeid}: the hil_result fixture needs @pytest.mark.hil(condition=...)")
+    kwargs = dict(marker.kwargs)
+    condition = kwargs.pop("condition", marker.args[0] if marker.args else None)
+    if condition is None:
+        raise pytest.UsageError(f"{request.node.nodeid}: @pytest.mark.hil needs condition=ID")
+    check = kwargs.pop("check", True)
+    limits = kwargs.pop("limits", ())
+    if isinstance(limits, str):
+        limits = (limits,)
+    if limits:
+        kwargs["limit"] = tuple(limits)
+    result = _judge(request.node, hil_run(condition, **kwargs))
+    return _must_pass(result, f"{condition}") if check else result
+
+
+@pytest.fixture
+def hil_run_cell(request: pytest.FixtureRequest, hil_out: Path) -> Callable[..., Any]:
+    """Factory: ``hil_run_cell(cell) -> hil.RunResult`` for a cell of ``hil.testing.campaign_cells(FILE)``.
+
+    Runs the cell (its firmware, condition, seed, plant, faults and limits, as ``hil campaign FILE`` would)
+    under ``hil_out``; fails the test unless the run passes and, with ``--hil-baseline``, the campaign file's
+    ``[baseline]`` limits against the same cell of the baseline.  ``check=False`` returns it instead.
+    """
+    item = request.node
+
+    def run(cell: Any, check: bool = True) -> Any:
+        import dataclasses
+
+        from hil.runner import run as run_one
+
+        req = cell.request
+        req = dataclasses.replace(req, settings=req.settings.replace(
+            out=str(hil_out / _slug(item.nodeid) / cell.cell_id)))
+        item._hil_cell_key = cell.key
+        result = run_one(req, progress=False)
+        _remember(item, result.run_dir)
+        result = _judge(item, result, getattr(cell, "baseline_limits", None))
+        return _must_pass(result, cell.key) if check else result
 
     return run
 

@@ -13,6 +13,7 @@ def tables() -> str:
     from hil_shared import settings
     from hil.campaign.executors import ExecutorSettings
     from hil.campaign.paper import CampaignSettings
+    from hil.campaign.runner import FileCampaignSettings
     from hil.cli.diff import DiffSettings
     from hil.cli.report import ReportSettings
     from hil.history import TrendsSettings
@@ -30,6 +31,8 @@ def tables() -> str:
          RuntimeOptions, "`period_s` is the run's own setting, borrowed: the harness sets `HIL_PERIOD_S`."),
         ("Campaign (`hil campaign paper`)", CampaignSettings,
          "Run options here are the run settings' own declarations, borrowed."),
+        ("Campaign file (`hil campaign FILE.toml`; `--baseline`, `--baseline-limit`, `--junit` also on `hil run`)",
+         FileCampaignSettings, "The matrix, mode and limits are the file's own (docs/campaigns.md)."),
         ("Campaign executors (`hil campaign --executor`, the pytest plugin's `--hil-executor`; docs/nightly.md)",
          ExecutorSettings, ""),
         ("History and trends (`hil trends`; `--history` also on `hil campaign`)", TrendsSettings, ""),

@@ -102,6 +102,12 @@ def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[s
             lost += sum(int(st.get(k) or 0) for k in ("lost", "corrupt", "bad_length")
                         if isinstance(st.get(k), int))
     v["frames_lost"] = lost
+    resp = summary.response or {}
+    step, freq, dist = resp.get("step") or {}, resp.get("frequency") or {}, resp.get("disturbance") or {}
+    for name in ("rise_time_s", "overshoot_pct", "settling_time_s", "steady_state_error_N"):
+        v[name] = step.get(name)
+    v["bandwidth_Hz"], v["phase_margin_deg"] = freq.get("bandwidth_Hz"), freq.get("phase_margin_deg")
+    v["disturbance_gain_max_N_per_mps"] = dist.get("max_N_per_mps")
     if summary.timing is not None and summary.mode == "realtime":
         v["missed_commands"] = summary.timing.missed_commands
         v["overruns"] = summary.timing.overruns

@@ -14,6 +14,8 @@ Profiles (amplitudes in SI: N for force, m for disturbance):
 * ``{kind = "sine", amplitude = ..., frequency_Hz = ..., phase_rad = 0, offset = 0}``
 * ``{kind = "step", value = ..., at_s = ...}``
 * ``{kind = "points", t_s = [...], values = [...]}`` (linear interpolation, held at the ends)
+* ``{kind = "chirp", amplitude = ..., f0_Hz = ..., f1_Hz = ..., sweep_s = ..., start_s = 0, offset = 0}``
+  (an exponential sine sweep, zero outside ``[start_s, start_s + sweep_s]``: the frequency-response conditions)
 
 Every amplitude fades in linearly over ``ramp_s`` so a run starts at rest.
 """
@@ -40,8 +42,10 @@ _PROFILE_KEYS = {
     "sine": {"amplitude", "frequency_Hz", "phase_rad", "offset"},
     "step": {"value", "at_s"},
     "points": {"t_s", "values"},
+    "chirp": {"amplitude", "f0_Hz", "f1_Hz", "start_s", "sweep_s", "offset"},
 }
-_REQUIRED = {"constant": {"value"}, "sine": {"amplitude", "frequency_Hz"}, "step": {"value", "at_s"}, "points": {"t_s", "values"}}
+_REQUIRED = {"constant": {"value"}, "sine": {"amplitude", "frequency_Hz"}, "step": {"value", "at_s"},
+             "points": {"t_s", "values"}, "chirp": {"amplitude", "f0_Hz", "f1_Hz", "sweep_s"}}
 _CONDITION_KEYS = {"table", "description", "duration_s", "settle_s", "ramp_s", "seed", "force", "disturbance", "faults",
                    "limits"}
 #: the largest values a condition may ask for (beyond them a file is wrong, not ambitious)
@@ -49,6 +53,22 @@ MAX_DURATION_S = 86_400.0
 MAX_FORCE_N = 1.0e6
 MAX_DISTURBANCE_M = 1.0
 MAX_FREQUENCY_HZ = 1000.0
+
+
+def chirp_unit(t_s: np.ndarray, f0_Hz: float, f1_Hz: float, sweep_s: float) -> np.ndarray:
+    """A unit-amplitude exponential sine sweep from ``f0_Hz`` to ``f1_Hz`` over ``sweep_s`` (zero outside it).
+
+    The instantaneous frequency is f(t) = f0 k^(t/T) with k = f1 / f0, so each octave gets the same time
+    (the phase is 2 pi f0 T (k^(t/T) - 1) / ln k); a closed loop's frequency response is estimated from it
+    by :func:`hil_shared.response.frequency_response`.
+    """
+    t = np.asarray(t_s, dtype=float)
+    if f1_Hz == f0_Hz:
+        phase = 2.0 * math.pi * f0_Hz * t
+    else:
+        k = f1_Hz / f0_Hz
+        phase = 2.0 * math.pi * f0_Hz * sweep_s * (np.power(k, t / sweep_s) - 1.0) / math.log(k)
+    return np.where((t >= 0.0) & (t <= sweep_s), np.sin(phase), 0.0)
 
 
 @dataclass(frozen=True)
@@ -74,6 +94,9 @@ class Profile:
             y = np.where(t >= float(p["at_s"]), float(p["value"]), 0.0)
         elif self.kind == "points":
             y = np.interp(t, np.asarray(p["t_s"], float), np.asarray(p["values"], float))
+        elif self.kind == "chirp":
+            y = float(p.get("offset", 0.0)) + float(p["amplitude"]) * chirp_unit(
+                t - float(p.get("start_s", 0.0)), float(p["f0_Hz"]), float(p["f1_Hz"]), float(p["sweep_s"]))
         else:  # pragma: no cover - validated on construction
             raise ConfigError(f"unknown profile kind {self.kind!r}")
         if ramp_s > 0.0:
@@ -85,7 +108,7 @@ class Profile:
         p = self.params
         if self.kind == "none":
             return 0.0
-        if self.kind == "sine":
+        if self.kind in ("sine", "chirp"):
             return abs(float(p.get("offset", 0.0))) + abs(float(p["amplitude"]))
         if self.kind in ("constant", "step"):
             return abs(float(p["value"]))
@@ -190,8 +213,12 @@ def profile_from_dict(table: Mapping[str, Any], where: str, magnitude_max: float
                                                 maximum=magnitude_max, unit=unit) for i, x in enumerate(v)]}
     else:
         for key, value in params.items():
-            if key == "frequency_Hz":
+            if key in ("frequency_Hz", "f0_Hz", "f1_Hz"):
                 params[key] = _number(value, f"{where}.{key}", positive=True, maximum=MAX_FREQUENCY_HZ, unit="Hz")
+            elif key in ("at_s", "start_s"):
+                params[key] = _number(value, f"{where}.{key}", minimum=0.0, maximum=MAX_DURATION_S, unit="s")
+            elif key == "sweep_s":
+                params[key] = _number(value, f"{where}.{key}", positive=True, maximum=MAX_DURATION_S, unit="s")
             elif key == "at_s":
                 params[key] = _number(value, f"{where}.{key}", minimum=0.0, maximum=MAX_DURATION_S, unit="s")
             elif key == "phase_rad":

@@ -169,6 +169,8 @@ class EmulatorSummary(Document):
     low_chamber_pressure_mean_Pa: float | None = None
     #: steps with each command (drive, valve1, valve2) at the +-10 V limit
     commands_at_limit: dict[str, int] | None = None
+    #: step / closed-loop frequency / disturbance-rejection figures the condition allows (hil_shared.response)
+    response: dict[str, Any] | None = None
     plant_params: dict[str, Any] | None = None
     plant_params_origin: Any = None
     bus: dict[str, Any] | None = None
@@ -366,6 +368,8 @@ class RunResult(Document):
     pressure_max_Pa: float | None = None
     actuators: dict[str, int] | None = None
     faults: dict[str, Any] | None = None
+    #: step response, closed-loop frequency response (Bode data), disturbance rejection (hil_shared.response)
+    response: dict[str, Any] | None = None
     emulator: dict[str, Any] = field(default_factory=dict)
     bus: dict[str, Any] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)

@@ -41,6 +41,18 @@ MEASUREMENTS: dict[str, tuple[str, str]] = {
     "frames_lost": ("", "frames lost (counter gaps), corrupt or malformed, both sides together"),
     "missed_commands": ("", "realtime: periods without an answering command (the previous one held)"),
     "overruns": ("", "realtime: ticks that started more than one period late"),
+    # step and frequency response (hil_shared.response), where the condition's force or disturbance allows them
+    "rise_time_s": ("s", "step condition: time from 10 % to 90 % of the force step"),
+    "overshoot_pct": ("%", "step condition: force peak beyond its final value, % of the final value"),
+    "settling_time_s": ("s", "step condition: from the step to the last entry into +-2 % of the step around "
+                             "the final force"),
+    "steady_state_error_N": ("N", "step condition: step minus the mean force over the last 10 % of the run"),
+    "bandwidth_Hz": ("Hz", "chirp force condition: lowest frequency where |F/F_ref| falls 3 dB below its "
+                           "low-frequency gain"),
+    "phase_margin_deg": ("deg", "chirp force condition: 180 deg + arg L at |L| = 1, L = T / (1 - T) the "
+                                "unity-feedback open loop (only where the crossing is inside the sweep)"),
+    "disturbance_gain_max_N_per_mps": ("N/(m/s)", "chirp disturbance condition: largest |force error / "
+                                                  "disturbance velocity| across the sweep"),
 }
 
 #: judged on every run unless a condition or the user says otherwise

@@ -90,6 +90,20 @@ def _force_error(fe: dict, window_from_s: float) -> ForceError:
                       nonfinite=fe["nonfinite"], window_from_s=window_from_s)
 
 
+def _response(cond, log, k: int) -> dict | None:
+    """Step, frequency-response and disturbance-rejection figures of the steps run (None when the condition
+    has no step or sweep, or the figures cannot be computed)."""
+    from hil_shared.response import run_response
+
+    if k < 16 or not np.all(np.isfinite(log.force_N[:k])):
+        return None
+    try:
+        return rundir.jsonable(run_response(cond, log.t_s[:k], log.force_ref_N[:k], log.force_N[:k],
+                                            log.x_L_ref_m[:k]))
+    except (ValueError, FloatingPointError, ZeroDivisionError):
+        return None
+
+
 def summarize(prep: Prepared, log, out, link, plant, rt: dict | None, recording: dict | None) -> EmulatorSummary:
     """The ``emulator.json`` document (see docs/emulator.md)."""
     s, cond = prep.settings, prep.condition
@@ -130,6 +144,7 @@ def summarize(prep: Prepared, log, out, link, plant, rt: dict | None, recording:
         frames=link.frame_stats() if link is not None else None,
         actuators=plant.actuator_counters if plant is not None else None,
         pressure_min_Pa=pmin, pressure_max_Pa=pmax, low_chamber_pressure_mean_Pa=p_low, commands_at_limit=at_limit,
+        response=_response(cond, log, k),
         plant_params=prep.params.as_dict(), plant_params_origin=prep.params.origin,
         bus={"interface": prep.bus.interface, "channel": prep.bus.channel, "port": prep.bus.port},
         recording=recording, events=rundir.jsonable(out.events), faults=rundir.jsonable(out.faults),

@@ -67,9 +67,10 @@ def _facts(res: RunResult) -> TableModel:
     t = TableModel(key="facts", title="Run", columns=["", ""])
     rows = [
         ("condition", f"{res.condition}: {cond.get('description', '')}".rstrip(": ")),
-        ("DUT", " ".join(x for x in (d.label, f"(controller {d.controller})" if d.controller else "") if x)),
+        ("DUT", " ".join(x for x in (d.name or d.label, f"(controller {d.controller})" if d.controller else "")
+                         if x)),
         ("DUT command", " ".join(d.argv or []) or "-"),
-        ("DUT version", (report.version if report is not None else None) or "-"),
+        ("firmware version", d.firmware_version or (report.version if report is not None else None) or "-"),
         ("mode / duration / seed", f"{res.mode} / {_fmt_value(res.duration_s)} s / {res.seed}"),
         ("steps planned / done / answered", f"{res.steps.planned} / {res.steps.done} / {res.steps.answered}"),
         ("safe stop", f"{res.safe_stop.reason}: {res.safe_stop.text} at {_fmt_value(res.safe_stop.t_s)} s"
@@ -138,6 +139,14 @@ def build_run_report(run_dir: str | os.PathLike, out_dir: str | os.PathLike | No
             problems.append(f"recording unreadable: {err}")
     else:
         problems.append("no recording in the run directory (recording off, or the emulator never started)")
+    bode = None
+    if res.response:
+        try:
+            from reports.bode import bode_figure
+
+            bode = bode_figure(res.response, out / "bode.png", f"{res.condition} / {res.dut.label}")
+        except Exception as err:  # noqa: BLE001 - a report shows what it could not make
+            problems.append(f"no Bode plot: {type(err).__name__}: {err}")
     links = [Link(rd.result.name, rel_path(rd.result, out))]
     if rd.recording.is_file():
         links.append(Link(rd.recording.name, rel_path(rd.recording, out)))
@@ -162,7 +171,8 @@ def build_run_report(run_dir: str | os.PathLike, out_dir: str | os.PathLike | No
         "<!doctype html><html><head><meta charset='utf-8'>",
         f"<title>HIL run {html.escape(res.condition)} / {html.escape(str(res.dut.label))}: {res.outcome}</title>"
         f"<style>{CSS}</style></head><body>",
-        f"<h1>HIL run: {html.escape(res.condition)} / {html.escape(str(res.dut.label))}</h1>",
+        f"<h1>HIL run: {html.escape(res.condition)} / {html.escape(str(res.dut.name or res.dut.label))}"
+        + (f" {html.escape(res.dut.firmware_version)}" if res.dut.firmware_version else "") + "</h1>",
         f"<p id='outcome' style='font-size:1.4em;color:{colour}'><b>{html.escape(headline)}</b></p>",
     ]
     if failed:
@@ -181,6 +191,9 @@ def build_run_report(run_dir: str | os.PathLike, out_dir: str | os.PathLike | No
                      "alt='force, error, pressures, commands and disturbance of the run'>")
         parts.append("<p class='note'>Grey: before the metrics window (the figures are taken after it). "
                      "Red dashed lines: limits; vertical lines: events (red: faults and stops).</p>")
+    if bode is not None:
+        parts.append(f"<h2>Frequency response</h2><img id='bode-figure' src='{html.escape(rel_path(bode, out))}' "
+                     "alt='Bode plot of the closed loop'>")
     if series is not None and series.events:
         parts.append(render_table(_events_table(series)))
     parts.append(render_table(_facts(res)))

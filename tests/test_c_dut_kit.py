@@ -126,6 +126,7 @@ def test_help_lists_every_runtime_option_from_the_declarations(kit):
 def test_c_pid_matches_the_python_reference_pid_on_table1_1_lockstep(kit, tmp_path, tmp_path_factory):
     result, report = run_against_reference_pid(tmp_path, tmp_path_factory, "C PID", str(kit.executable))
     assert report["format"] == "hil.dut_report/2" and report["name"] == "c-pid"
+    assert report["version"] == "c-pid-1.0" and result["dut"]["firmware_version"] == "c-pid-1.0"  # fw_version()
     assert DutReport.parse(report, "dut_report.json").problems == []  # every field of the declared type
     assert report["exit_code"] == 0 and report["exit_reason"] == "plant_finished"
     assert report["steps"]["answered"] == result["steps"]["done"] == 7000

@@ -69,5 +69,5 @@ def test_bad_condition_files_name_file_condition_and_key(tmp_path, body, message
 
 
 def test_unknown_condition_lists_known_ones():
-    with pytest.raises(ConfigError, match="known conditions: table1-1"):
+    with pytest.raises(ConfigError, match="known conditions: .*table1-1, table1-2"):
         get_condition("table9-9")

@@ -16,6 +16,7 @@ from hil_shared.bus import BusConfig
 from hil_shared.errors import ConfigError
 from hil.campaign.executors import ExecutorSettings
 from hil.campaign.paper import CampaignSettings
+from hil.campaign.runner import FileCampaignSettings
 from hil.cli.diff import DiffSettings
 from hil.cli.report import ReportSettings
 from hil.history import TrendsSettings
@@ -25,7 +26,7 @@ from hil_shared.run_settings import RunSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = (RunSettings, BusConfig, DutChoice, ReferenceOptions, RuntimeOptions, CampaignSettings, DoubleOptions,
-          ExecutorSettings, TrendsSettings, DiffSettings, ReportSettings)
+          ExecutorSettings, TrendsSettings, DiffSettings, ReportSettings, FileCampaignSettings)
 #: CLI flags that are presentation, not settings (they change what is printed, not what runs)
 PRESENTATION = {"-h", "--help", "--quiet", "-q", "--json", "--version", "--progress", "--spec", "--run-dir",
                 "-o"}
@@ -82,8 +83,8 @@ def _declared_flags(*classes) -> set[str]:
 
 
 @pytest.mark.parametrize("command, classes", [
-    ("run", (RunSettings, DutChoice, ReferenceOptions)),
-    ("campaign", (CampaignSettings,)),
+    ("run", (RunSettings, DutChoice, ReferenceOptions, FileCampaignSettings)),
+    ("campaign", (CampaignSettings, FileCampaignSettings)),
     ("diff", (DiffSettings,)),
     ("trends", (TrendsSettings,)),
     ("report", (ReportSettings,)),

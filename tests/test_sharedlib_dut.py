@@ -77,6 +77,7 @@ int fw_step(const fw_inputs *in, fw_outputs *out)
 
 void fw_on_sensors(const fw_sensors *s) { last_sensors = *s; n_sensors++; }
 const char *fw_name(void) { return "probe"; }
+const char *fw_version(void) { return "probe-3.2"; }
 
 const fw_inputs *probe_inputs(void) { return &last_inputs; }
 const fw_sensors *probe_sensors(void) { return &last_sensors; }
@@ -147,7 +148,7 @@ def test_sharedlib_adapter_is_registered_and_starts_the_host_without_a_shell(kit
 
 def test_host_hands_the_firmware_its_config_inputs_and_sensor_frames(probe, tmp_path):
     fw = load_firmware(probe, ["--gain"], run_dir=str(tmp_path))
-    assert isinstance(fw, SensorSharedLibraryFirmware) and fw.name == "probe"
+    assert isinstance(fw, SensorSharedLibraryFirmware) and fw.name == "probe" and fw.version == "probe-3.2"
     lib = fw._lib
     lib.probe_inputs.restype = ctypes.POINTER(FwInputs)
     lib.probe_sensors.restype = ctypes.POINTER(FwSensors)
@@ -178,6 +179,7 @@ def test_host_hands_the_firmware_its_config_inputs_and_sensor_frames(probe, tmp_
     assert node.fault["name"] == "internal" and "fw_step returned 3" in node.fault["detail"] and node.fault["step"] == 5
     assert all((c["DriveCmd"], c["Valve1Cmd"], c["Valve2Cmd"]) == (0, 0, 0) for c in commands[5:])
     assert lib.probe_count(1) == 6
+    assert node.report(0)["version"] == "probe-3.2"  # fw_version(), into dut_report.json
     assert node.report(0)["firmware"] == {"name": "probe", "library": str(probe.resolve()), "abi_version": 1,
                                           "on_sensors": True}
 

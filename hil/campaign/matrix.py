@@ -35,6 +35,8 @@ class MatrixCell:
     request: RunRequest
     firmware: FirmwareEntry
     version: str | None
+    #: the campaign file's [baseline] relative limits (judged when a baseline is given)
+    baseline_limits: tuple = ()
 
     @property
     def key(self) -> str:
@@ -137,7 +139,7 @@ def expand(cf: CampaignFile, out: Path, *, bus: Any = None, versions: Mapping[st
                                   "faults": fe.name}
                         lims = cf.limits_for(labels)
                         cell = MatrixCell(labels=labels, request=RunRequest(), firmware=fw,
-                                          version=versions.get(fw.name))
+                                          version=versions.get(fw.name), baseline_limits=tuple(cf.baseline))
                         values: dict[str, Any] = dict(
                             condition=cond, conditions_file=cf.conditions_file, mode=cf.mode,
                             duration_s=cf.duration_s, seed=seed, plant_params=plant_file, plant_set=plant_set,
@@ -155,8 +157,8 @@ def expand(cf: CampaignFile, out: Path, *, bus: Any = None, versions: Mapping[st
 #: wall seconds one cell costs beyond its simulated time (start-up of the emulator and DUT processes,
 #: the compiled model's cache load, the recording's close), and wall seconds per simulated second in
 #: lockstep; both measured on this 2-core machine at a quiet moment (docs/campaigns.md, "The plan")
-CELL_OVERHEAD_S = 4.0
-LOCKSTEP_WALL_PER_SIM = 0.9
+CELL_OVERHEAD_S = 8.0
+LOCKSTEP_WALL_PER_SIM = 1.3
 #: a plain Python loop of 2 million additions on the machine the figures above were measured on
 REFERENCE_PROBE_S = 0.12
 

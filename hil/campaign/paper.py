@@ -69,9 +69,7 @@ class CampaignSettings:
     dask_workers: int | None = borrow(ExecutorSettings, "dask_workers", scopes=H)
     dask_transfer: str = borrow(ExecutorSettings, "dask_transfer", scopes=H)
     history: str | None = borrow(TrendsSettings, "history", scopes=H)
-    firmware_version: str | None = setting(None, "version string of the firmware under test, kept in the history "
-                                           "(default: the one the DUT reports in dut_report.json)", type=str,
-                                           scopes=H, metavar="TEXT")
+    firmware_version: str | None = borrow(DutChoice, "firmware_version", scopes=H)
     dut_cmd: tuple | None = borrow(DutChoice, "dut_cmd", scopes=H)
     variants: int = setting(0, "also run every asserted cell and its baseline on N plant variants drawn from the "
                             "plant file's uncertainty bands (fixed seeds) and table the worst case beside the "

@@ -28,6 +28,7 @@ from hil.campaign.baseline import (CAMPAIGN_DOCUMENT, CAMPAIGN_FORMAT, DEFAULT_R
 from hil.campaign.engine import CellRun, default_jobs, run_cells
 from hil.campaign.executors import ExecutorSettings, make_executor
 from hil.campaign.file import CampaignFile, RelativeLimit, load_campaign_file
+from hil.campaign.paper import CampaignSettings
 from hil.campaign.matrix import MatrixCell, cpu_probe_s, estimate_wall_s, expand, plan_text
 from hil.history import TrendsSettings
 from hil.progress import Progress
@@ -55,9 +56,8 @@ class FileCampaignSettings:
                                     metavar="EXPR", scopes=H)
     junit: str | None = setting(None, "also write JUnit XML here (one test case per cell, measurements as "
                                 "properties)", kind="path", scopes=H, metavar="FILE")
-    jobs: int | None = setting(None, "cells at a time (default: the file's jobs, else 2 in lockstep on 2+ cores, "
-                               "1 in realtime)", type=int, min=1, max=256, scopes=H)
-    report: bool = setting(True, "build the HTML report", type=bool, scopes=H)
+    jobs: int | None = borrow(CampaignSettings, "jobs", scopes=H)  # default: the file's jobs, else as the paper's
+    report: bool = borrow(CampaignSettings, "report", scopes=H)
     bus: Any = borrow(RunSettings, "bus", scopes=H)
     executor: str = borrow(ExecutorSettings, "executor", scopes=H)
     scheduler: str | None = borrow(ExecutorSettings, "scheduler", scopes=H)

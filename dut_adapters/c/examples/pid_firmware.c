@@ -103,3 +103,4 @@ int fw_step(const fw_inputs *in, fw_outputs *out)
 }
 
 const char *fw_name(void) { return "c-pid"; }
+const char *fw_version(void) { return "c-pid-1.0"; }

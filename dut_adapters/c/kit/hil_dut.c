@@ -35,6 +35,7 @@
 /* optional firmware functions: NULL unless the firmware defines them */
 extern void fw_on_sensors(const fw_sensors *sensors) __attribute__((weak));
 extern const char *fw_name(void) __attribute__((weak));
+extern const char *fw_version(void) __attribute__((weak));
 
 /* ---------------------------------------------------------------------- */
 /* small helpers */
@@ -667,6 +668,7 @@ static char *report_json(node *n)
     jbuf j = { 0 };
     j.first[0] = 1;
     const char *name = fw_name ? fw_name() : NULL;
+    const char *version = fw_version ? fw_version() : NULL;
     frame_stats total = n->other;
     for (int i = 0; i < HIL_N_MESSAGES; i++) {
 #define X(field) total.field += n->stats[i].field;
@@ -679,6 +681,7 @@ static char *report_json(node *n)
     jbegin(&j, NULL);
     jstr(&j, "format", HIL_DUT_REPORT_FORMAT);
     jstr(&j, "name", name ? name : "c-firmware");
+    if (version) jstr(&j, "version", version);
     jfmt(&j, "pid", "%ld", (long)getpid());
     jstr(&j, "exit_reason", n->exit_reason);
     jfmt(&j, "exit_code", "%d", n->exit_code);

@@ -104,6 +104,9 @@ void fw_on_sensors(const fw_sensors *sensors);
 /** Optional.  The firmware's name for the report (default "c-firmware"). */
 const char *fw_name(void);
 
+/** Optional.  The firmware's version for the report ("version"; tables, report header, history). */
+const char *fw_version(void);
+
 /* ======================================================================
  * 2. The kit
  * ====================================================================== */
