@@ -1,6 +1,16 @@
 """Campaigns: many runs, one table, one verdict.
 
-* :mod:`.data` -- the campaign file (``paper.toml``: matrix, paper figures, thresholds);
+Your own campaign (``hil campaign FILE.toml``, docs/campaigns.md):
+
+* :mod:`.file` -- the campaign file: firmware, conditions, seeds, plants, fault schedules, limits, [baseline];
+* :mod:`.matrix` -- the file expanded into cells, and the plan (``--plan``) with its wall-time estimate;
+* :mod:`.baseline` -- golden comparisons against the same cell of a baseline (``--baseline DIR``);
+* :mod:`.runner` -- running a campaign file: rows, verdict, ``campaign.json``, table, report, JUnit, history;
+* :mod:`.examples` -- the shipped example (``nightly.toml``).
+
+The paper campaign (``hil campaign paper``):
+
+* :mod:`.data` -- its data file (``paper.toml``: matrix, paper figures, thresholds);
 * :mod:`.engine` -- cells and running them several at a time;
 * :mod:`.table` -- rows, the campaign's verdict, the printed table, ``paper_table.json``;
 * :mod:`.paper` -- the paper campaign (``hil campaign paper``).

@@ -65,7 +65,7 @@ from hil_shared.run_settings import MODES
 
 FORMAT_VERSION = 1
 _TOP = {"version", "name", "description", "mode", "duration_s", "seeds", "conditions", "conditions_file",
-        "firmware", "plant", "faults", "limits", "baseline", "jobs", "conformance", "record"}
+        "firmware", "plant", "faults", "limits", "baseline", "jobs", "record"}
 _FIRMWARE_KEYS = {"name", "cmd", "controller", "version", "version_cmd", "env", "adapter", "nominal_set"}
 _PLANT_KEYS = {"name", "draws", "seed", "file", "set", "keys"}
 _FAULT_KEYS = {"name", "faults", "file"}
@@ -169,8 +169,6 @@ class CampaignFile:
     baseline: tuple[RelativeLimit, ...] = ()
     jobs: int | None = None
     record: bool = True
-    #: "paper": the campaign is also judged against the paper's figures (``hil campaign paper``)
-    conformance: str | None = None
 
     def limits_for(self, labels: Mapping[str, Any]) -> tuple[Limit, ...]:
         """The campaign's limits for one cell: campaign-wide, then its condition's, then every matching cell entry."""
@@ -433,15 +431,12 @@ def load_campaign_file(path: str | os.PathLike) -> CampaignFile:
     record = doc.get("record", True)
     if not isinstance(record, bool):
         raise ConfigError(f"{where}: record = {record!r}: expected true or false")
-    conformance = doc.get("conformance")
-    if conformance not in (None, "paper"):
-        raise ConfigError(f"{where}: conformance = {conformance!r}; expected \"paper\" or nothing")
     cf = CampaignFile(path=p.resolve(), name=name, description=description, firmware=firmware,
                       conditions=tuple(conds_raw), mode=mode,
                       duration_s=None if duration is None else float(duration), seeds=seeds,
                       conditions_file=tuple(cfiles), plants=plants, faults=faults, limits=top,
                       condition_limits=cond_limits, cell_limits=cell_limits, baseline=baseline, jobs=jobs,
-                      record=record, conformance=conformance)
+                      record=record)
     n = len(firmware) * len(cf.conditions) * len(seeds) * sum(max(1, e.draws) for e in plants) * len(faults)
     if n > MAX_CELLS:
         raise ConfigError(f"{where}: the matrix has {n} cells; a campaign may have at most {MAX_CELLS}")
