@@ -181,3 +181,64 @@ def test_the_shipped_example_is_a_complete_campaign_file(tmp_path):
 
     for c in cells[:: 7]:
         resolve(c.request)  # every setting of the example is one the harness accepts
+
+
+def _result(run_dir: Path, max_error_N: float, outcome: str = "pass"):
+    from hil_shared.documents import Measurement, RunResult
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    res = RunResult(outcome=outcome, exit_code=0 if outcome == "pass" else 1, run_dir=str(run_dir),
+                    condition="table1-1", reason=None if outcome == "pass" else "limits: x",
+                    measurements=[Measurement("max_force_error_N", max_error_N, "N", "<= 900", "pass"),
+                                  Measurement("rms_force_error_N", max_error_N / 2, "N", None, "pass")])
+    res.write(run_dir / "result.json")
+    return res
+
+
+def test_hil_run_baseline_adds_judged_comparisons_and_fails_a_worse_run(tmp_path):
+    from hil.campaign.baseline import judge_run, load_baseline
+    from hil_shared.documents import RunResult
+
+    base = load_baseline(_result(tmp_path / "release", 400.0).run_dir)
+    lims = relative_limits(["max_force_error_N <= 1.05 x baseline"])
+    better = judge_run(_result(tmp_path / "good", 410.0), base, lims)
+    worse = judge_run(_result(tmp_path / "bad", 430.0), base, lims)
+    assert better.outcome == "pass" and worse.outcome == "fail" and worse.reason_code == "baseline"
+    assert "max_force_error_N = 430 N (limit <= 1.05 x baseline = 420; baseline 400)" in worse.reason
+    again = RunResult.load(tmp_path / "bad" / "result.json")  # written back: the run directory says so too
+    m = again.measurement("max_force_error_N_vs_baseline")
+    assert (again.outcome, m.value, m.outcome) == ("fail", 430.0, "fail") and "= <= 420" in m.limit
+
+
+def test_a_baseline_that_is_not_one_is_refused_before_anything_runs(tmp_path):
+    from hil.campaign.baseline import load_baseline
+
+    with pytest.raises(ConfigError, match="no such directory"):
+        load_baseline(tmp_path / "nothing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match="neither a campaign directory"):
+        load_baseline(tmp_path / "empty")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "campaign.json").write_text('{"format": "other/1"}')
+    with pytest.raises(ConfigError, match="not a campaign document"):
+        load_baseline(tmp_path / "bad")
+
+
+def test_a_history_session_is_a_baseline_by_id_or_label(tmp_path):
+    from hil.campaign.baseline import load_baseline
+    from hil.history import CellRecord, History
+
+    db = tmp_path / "h.sqlite"
+    with History(db) as h:
+        for version, err in (("1.4.0", 400.0), ("1.5.0", 450.0)):
+            rec = CellRecord(firmware="./fw", firmware_version=version, condition="table1-1", controller="acme",
+                             seed=0, mode="lockstep", outcome="pass", metrics={"max_force_error_N": err},
+                             dut_name="acme", cell_key="acme/table1-1/s0/nominal/none")
+            h.append([rec], kind="campaign nightly", label=version)
+    newest = load_baseline(f"history:{db}")
+    release = load_baseline(f"history:{db}#1.4.0")
+    assert newest.cell("acme/table1-1/s0/nominal/none").values["max_force_error_N"] == 450.0
+    assert release.cell("acme/table1-1/s0/nominal/none").values["max_force_error_N"] == 400.0
+    assert load_baseline(f"history:{db}#1").cells.keys() == release.cells.keys()
+    with pytest.raises(ConfigError, match="no session with id or label '2.0'; labels: 1.4.0, 1.5.0"):
+        load_baseline(f"history:{db}#2.0")
