@@ -242,3 +242,18 @@ def test_a_history_session_is_a_baseline_by_id_or_label(tmp_path):
     assert load_baseline(f"history:{db}#1").cells.keys() == release.cells.keys()
     with pytest.raises(ConfigError, match="no session with id or label '2.0'; labels: 1.4.0, 1.5.0"):
         load_baseline(f"history:{db}#2.0")
+
+
+def test_cli_plan_takes_firmware_args_after_the_double_dash_and_refuses_paper_flags(tmp_path, capsys):
+    from hil.cli import main
+    from hil.verdict import EXIT_CONFIG
+
+    path = write(tmp_path, MATRIX)
+    assert main(["campaign", str(path), "--plan", "--out", str(tmp_path / "o"), "--", "--gain-scale", "0.7"]) == 0
+    out = capsys.readouterr().out
+    assert f"{FW} --gain-scale 1.0 --gain-scale 0.7" in out and "24 cells:" in out
+    assert not (tmp_path / "o").exists()  # the plan runs nothing and writes nothing
+    assert main(["campaign", str(path), "--plan", "--controllers", "pid"]) == EXIT_CONFIG
+    assert "--controllers belong(s) to hil campaign paper" in capsys.readouterr().err
+    assert main(["campaign", "paper", "--plan"]) == EXIT_CONFIG
+    assert "--plan belong(s) to campaign files" in capsys.readouterr().err

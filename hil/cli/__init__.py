@@ -1,7 +1,8 @@
 """The ``hil`` command line: one module per subcommand, found in :data:`SUBCOMMANDS`.
 
 Each module has ``HELP`` (one line), ``configure(parser)`` (adds its arguments)
-and ``run(args) -> int`` (the exit status).  Modules are imported only when their
+and ``run(args) -> int`` (the exit status); a module with ``TRAILING_ARGS = True``
+gets the arguments after ``--`` as ``args.trailing``.  Modules are imported only when their
 subcommand runs, so ``hil run`` never pays for the reports.  Adding a subcommand is
 adding a module and a line here.  Exit statuses are the same for every subcommand
 (:data:`hil.verdict.EXIT_CODES_HELP`).
@@ -68,7 +69,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             from plant_emulator.session import main as emulate
 
             return emulate(argv[1:])
+        trailing: list[str] = []
+        if name and getattr(_module(name), "TRAILING_ARGS", False) and "--" in argv:
+            cut = argv.index("--")  # after --: the subcommand's pass-through arguments (its TRAILING_ARGS)
+            argv, trailing = argv[:cut], argv[cut + 1:]
         args = build_parser(only=name or "__none__").parse_args(argv)
+        args.trailing = trailing
         return int(_module(args.command).run(args) or 0)
     except ConfigError as err:
         print(f"hil {name or ''}: configuration error: {err}".replace("  ", " "), file=sys.stderr)

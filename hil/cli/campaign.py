@@ -16,15 +16,17 @@ import argparse
 from hil_shared import settings
 from hil_shared.errors import ConfigError
 
+#: ``hil campaign FILE -- ARGS``: ARGS are appended to every external firmware's command
+TRAILING_ARGS = True
+
 
 def configure(p: argparse.ArgumentParser) -> None:
     from hil.campaign.paper import CampaignSettings
     from hil.campaign.runner import FileCampaignSettings
 
     p.add_argument("campaign", metavar="FILE.toml|paper",
-                   help="a campaign file (docs/campaigns.md), or paper: the paper's conditions x controllers")
-    p.add_argument("dut_args", nargs="*", metavar="-- FIRMWARE_ARG",
-                   help="after --: arguments appended to every external firmware's command (campaign files)")
+                   help="a campaign file (docs/campaigns.md), or paper: the paper's conditions x controllers; "
+                        "arguments after -- are appended to every external firmware's command")
     p.add_argument("--quiet", "-q", action="store_true", help="no per-run progress lines")
     settings.add_arguments(p, CampaignSettings, title="paper campaign (hil campaign paper)")
     shared = {s.name for s in settings.settings_of(CampaignSettings)}
@@ -53,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
 
         file_only = [s.name for s in settings.settings_of(FileCampaignSettings)
                      if hasattr(args, s.name) and s.name not in {x.name for x in settings.settings_of(CampaignSettings)}]
-        if file_only or args.dut_args:
+        if file_only or args.trailing:
             raise ConfigError(f"hil campaign paper: {', '.join('--' + n.replace('_', '-') for n in file_only) or '--'}"
                               f" belong(s) to campaign files (hil campaign FILE.toml)")
         cs = settings.load(CampaignSettings, args=args, where="hil campaign")
@@ -66,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"hil campaign {args.campaign}: {', '.join(bad)} belong(s) to hil campaign paper; a "
                           f"campaign file states its own matrix, mode and limits (docs/campaigns.md)")
     cs = settings.load(FileCampaignSettings, args=args, where="hil campaign",
-                       overrides={"dut_args": list(args.dut_args)} if args.dut_args else None)
+                       overrides={"dut_args": list(args.trailing)} if args.trailing else None)
     if cs.plan:
         print(plan(args.campaign, cs))
         return 0
