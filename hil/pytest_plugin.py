@@ -111,7 +111,30 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                     help="dask scheduler, e.g. tcp://host:8786 (default: a LocalCluster on this machine)")
     group.addoption("--hil-dut-cmd", default=None, metavar="CMD",
                     help="your DUT's command line for campaigns that accept one (split like a shell "
-                         "would, run without a shell); default: the reference controllers")
+                         "would, run without a shell; arguments after -- are appended to it, as on hil run); "
+                         "default: the reference controllers")
+
+
+def firmware_args_into_dut_cmd(args: list[str]) -> list[str]:
+    """``... --hil-dut-cmd CMD ... -- ARG ...`` -> ``... --hil-dut-cmd 'CMD ARG ...' ...``: ``--`` passes the rest
+    of the line to the firmware, as on ``hil run`` (docs/dut.md).  Without ``--hil-dut-cmd`` before it, ``--``
+    keeps pytest's own meaning (the end of options) and nothing changes."""
+    if "--" not in args:
+        return args
+    cut = args.index("--")
+    head, tail = list(args[:cut]), list(args[cut + 1:])
+    for i, a in enumerate(head):
+        if a == "--hil-dut-cmd" and i + 1 < len(head):
+            head[i + 1] = shlex.join([*shlex.split(head[i + 1]), *tail])
+            return head
+        if a.startswith("--hil-dut-cmd="):
+            head[i] = "--hil-dut-cmd=" + shlex.join([*shlex.split(a.split("=", 1)[1]), *tail])
+            return head
+    return args
+
+
+def pytest_load_initial_conftests(early_config: pytest.Config, parser: pytest.Parser, args: list[str]) -> None:
+    args[:] = firmware_args_into_dut_cmd(args)
 
 
 def pytest_configure(config: pytest.Config) -> None:

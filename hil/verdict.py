@@ -18,9 +18,10 @@ the DUT went silent (heartbeat timeout), or stopped       error      heartbeat_t
 answering while its heartbeat stopped too                            command_timeout
 the model diverged                                        error      model_diverged
 the DUT exited non-zero after a finished run              error      dut_exit_code
-any measurement outside its limit (a safe stop for a      fail       limits
-DUT fault or for steps the live DUT did not answer counts
-as ``safe_stop = 1``, ``dut_fault = 1``)
+any measurement outside its limit, or a limited           fail       limits
+measurement without a finite value (unset, NaN, inf);
+a safe stop for a DUT fault or for steps the live DUT
+did not answer counts as ``safe_stop = 1``, ``dut_fault = 1``
 otherwise                                                 pass       -
 ========================================================  =========  ===================
 
@@ -31,6 +32,7 @@ The measurements are recorded in every case where the emulator left figures.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
@@ -109,7 +111,13 @@ def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[s
 
 
 def judge(values: dict[str, Any], limits: Iterable[Limit]) -> list[Measurement]:
-    """Every measurement with its limit and verdict (``skip``: a limit but no value; no limit: recorded)."""
+    """Every measurement with its limit and verdict.
+
+    A limited measurement without a finite value (unset, NaN, infinite) is ``fail``:
+    a limit that could not be checked was not met (OpenHTF's
+    ``allow_unset_measurements=False``).  Without a limit a measurement is recorded:
+    ``pass`` with a value, ``skip`` without one.
+    """
     by_name = {lim.name: lim for lim in limits}
     out = []
     for name, (unit, desc) in MEASUREMENTS.items():
@@ -120,9 +128,20 @@ def judge(values: dict[str, Any], limits: Iterable[Limit]) -> list[Measurement]:
             out.append(Measurement(name, value, unit, None, outcome, desc))
             continue
         held = lim.holds(value)
-        outcome = "skip" if held is None else ("pass" if held else "fail")
+        outcome = "pass" if held else "fail"  # None (no finite value to check) fails too
         out.append(Measurement(name, value, unit, lim.bound(), outcome, desc))
     return out
+
+
+def unset_text(value: Any) -> str | None:
+    """Why ``value`` cannot be checked against a limit (``"no value"``, ``"not finite (nan)"``), or None."""
+    if value is None:
+        return "no value"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"not a number ({value!r})"
+    if not math.isfinite(value):
+        return f"not finite ({value})"
+    return None
 
 
 def _fmt(value: Any, unit: str) -> str:
@@ -186,7 +205,8 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
         return error("dut_exit_code", text)
     failed = [m for m in measurements if m.outcome == "fail"]
     if failed:
-        parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" for m in failed]
+        parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" if unset_text(m.value) is None
+                 else f"{m.name}: {unset_text(m.value)}, so its limit {m.limit} is not met" for m in failed]
         text = "; ".join(parts)
         if stop is not None:
             text += f"; safe stop: {stop.reason}: {stop.text}"

@@ -293,7 +293,7 @@ class Measurement:
     value: Any
     unit: str = ""
     limit: str | None = None  # e.g. "<= 300", None: recorded, not judged
-    outcome: str = "pass"  # pass | fail | skip (no value to judge)
+    outcome: str = "pass"  # pass | fail (a limited one without a finite value fails too) | skip (unlimited, no value)
     description: str = ""
 
 

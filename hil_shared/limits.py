@@ -74,7 +74,10 @@ class Limit:
         return None if self.op is None else f"{self.op} {self.value:g}"
 
     def holds(self, value: Any) -> bool | None:
-        """True/False for a finite value; None when there is no value to judge (or the limit is off)."""
+        """True/False for a finite value; None when there is no finite value to check (or the limit is off).
+
+        The verdict (:func:`hil.verdict.judge`) fails a limited measurement whose value is None here.
+        """
         if self.op is None:
             return None
         if value is None or isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):

@@ -20,21 +20,27 @@ def markdown_summary(results: Campaign | dict | str | os.PathLike) -> str:
     """
     campaign = results if isinstance(results, Campaign) else load_campaign(results)
     rows = campaign.rows
-    verdict_line = (campaign.meta.get("verdict") or {}).get("line", "no verdict in the results file")
-    lines = [f"## HIL campaign `{campaign.name}`", "", f"**{verdict_line}**", "",
-             "| condition | controller | run | max err (N) ours / paper | mean err (N) ours / paper "
-             "| max red. (%) ours / paper | mean red. (%) ours / paper | cell |",
-             "|---|---|---|---|---|---|---|---|"]
+    verdict = campaign.meta.get("verdict") or {}
+    verdict_line = verdict.get("line", "no verdict in the results file")
+    conformance = (verdict.get("conformance") or {}).get("line")
+    lines = [f"## HIL campaign `{campaign.name}`", "", f"**{verdict_line}**", ""]
+    if conformance:
+        lines += [f"**{conformance}**", ""]
+    lines += ["| condition | controller | DUT | fw version | run | max err (N) ours / paper "
+              "| mean err (N) ours / paper | max red. (%) ours / paper | mean red. (%) ours / paper | cell |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
 
     def pair(r, ix: str) -> str:
         return f"{format_cell(r.get(ix))} / {format_cell(paper_value(r, r.condition, r.controller, ix))}"
 
     for r in rows:
         cell = cell_verdict(r.data)
-        cell = f"**{cell}**" if cell == "FAIL" else cell
+        cell = f"**{cell}**" if cell.startswith("FAIL") else cell
         outcome = str(r.data.get("outcome", "-"))
         run = outcome if outcome == "pass" else f"**{outcome}**: {r.data.get('reason')}"
-        cells: list[Any] = [r.condition, label(r.controller), run, pair(r, "max_force_error_N"),
+        dut = f"`{r.data['dut']}`" if r.data.get("dut") else "-"
+        cells: list[Any] = [r.condition, label(r.controller), dut, r.data.get("firmware_version") or "-", run,
+                            pair(r, "max_force_error_N"),
                             pair(r, "mean_force_error_N"), pair(r, "max_reduction_pct"),
                             pair(r, "mean_reduction_pct"), cell]
         lines.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")

@@ -87,25 +87,24 @@ def _threshold_text(th: Any) -> str | None:
 
 
 def cell_verdict(data: dict) -> str:
-    """A threshold cell's verdict as the campaign judged it: pass / FAIL / outside (expected) / - (no threshold)."""
+    """A cell's verdict as the campaign judged it: pass / FAIL (by its paper band or, ``(rule)``, by the
+    unreported-cell rule) / - (the baseline: nothing to judge)."""
     passed = data.get("passed")
-    if passed is False:
-        return "FAIL"
-    if data.get("verdict") == "outside_expected":
-        return "outside (expected)"
-    return "pass" if passed is True else "-"
+    text = "FAIL" if passed is False else ("pass" if passed is True else "-")
+    return text + " (rule)" if passed is not None and data.get("judged_by") == "rule" else text
 
 
 def results_table(campaign: Campaign, links: dict[int, list[Link]] | None = None) -> TableModel:
     """Every campaign row: our errors and reductions, thresholds, verdicts, files."""
     t = TableModel(key="results", title="All runs", columns=[
-        "condition", "controller", "max error (N)", "mean error (N)", "rms error (N)",
+        "condition", "controller", "DUT", "fw version", "max error (N)", "mean error (N)", "rms error (N)",
         "max-error reduction (%)", "mean-error reduction (%)", "threshold", "verdict", "files"])
     for i, r in enumerate(campaign.rows):
         verdict = cell_verdict(r.data)
         if r.data.get("outcome") not in (None, "pass"):
             verdict = f"{verdict} (run {r.data.get('outcome')}: {r.data.get('reason')})"
-        t.rows.append([r.condition, label(r.controller), r.get("max_force_error_N"),
+        t.rows.append([r.condition, label(r.controller), r.data.get("dut") or "-", r.data.get("firmware_version") or "-",
+                       r.get("max_force_error_N"),
                        r.get("mean_force_error_N"), r.get("rms_force_error_N"),
                        r.get("max_reduction_pct"), r.get("mean_reduction_pct"),
                        _threshold_text(r.data.get("threshold")), verdict, (links or {}).get(i, [])])

@@ -241,5 +241,7 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
     terminalreporter.section("paper campaign: ours beside the paper")
     for line in format_table(rows).splitlines():
         terminalreporter.write_line(line)
-    terminalreporter.write_line(CampaignVerdict.of(rows).line())
+    verdict = CampaignVerdict.of(rows)
+    terminalreporter.write_line(verdict.conformance_line())
+    terminalreporter.write_line(verdict.line())
     terminalreporter.write_line(f"table written to {path}")

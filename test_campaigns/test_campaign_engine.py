@@ -31,14 +31,16 @@ def test_dut_cmd_with_placeholder_runs_every_cell_including_the_baseline(tmp_pat
         ("pid", None, ("./fw", "--law=pid")), ("fl", None, ("./fw", "--law=fl"))]
 
 
-def test_dut_cmd_without_placeholder_is_judged_against_the_reference_pid(tmp_path):
-    cs = CampaignSettings(conditions=("table2-1",), controllers=("fl",), dut_cmd=("./fw",),
+def test_dut_cmd_without_placeholder_runs_as_the_baseline_and_nothing_else(tmp_path):
+    """One law: it runs in every (baseline) cell; asked for compensated cells as well, it is refused."""
+    cs = CampaignSettings(conditions=("table2-1", "table1-1"), controllers=("pid",), dut_cmd=("./fw",),
                           nominal_set={"load.K": 4e6})
-    pid, fl = make_cells(cs, DATA, tmp_path)
-    assert pid.request.dut.controller == "pid" and pid.request.dut.dut_cmd is None
-    assert pid.request.reference.nominal_set == {"load.K": 4e6}
-    assert fl.request.dut.controller is None and fl.request.dut.dut_cmd == ("./fw",)
-    assert fl.request.reference.nominal_set == {}  # only the reference DUT takes them
+    cells = make_cells(cs, DATA, tmp_path)
+    assert [(c.condition, c.controller, c.request.dut.dut_cmd) for c in cells] == [
+        ("table2-1", "pid", ("./fw",)), ("table1-1", "pid", ("./fw",))]
+    assert all(c.request.dut.controller is None and c.request.reference.nominal_set == {} for c in cells)
+    with pytest.raises(ConfigError, match=r"no \{controller\} placeholder.*would not run as 1 cell\(s\): table2-1/fl"):
+        make_cells(CampaignSettings(conditions=("table2-1",), controllers=("fl",), dut_cmd=("./fw",)), DATA, tmp_path)
 
 
 def test_unknown_mode_and_controller_are_config_errors(tmp_path):
@@ -80,7 +82,9 @@ def test_table_json_round_trips_and_prints_ours_beside_the_papers(tmp_path):
     assert rows[1]["max_reduction_pct"] == pytest.approx(60.0) and rows[1]["mean_reduction_pct"] == pytest.approx(65.0)
     assert rows[1]["paper_max_reduction_pct"] == pytest.approx(57.32) and rows[1]["passed"] is True
     assert rows[1]["run_dir"] == "b"
-    assert rows[2]["max_reduction_pct"] is None and rows[2]["passed"] is None  # no threshold for pt here
+    # no paper band for pt here: the unreported-cell rule judges it, and its run errored, so it cannot pass
+    assert rows[2]["max_reduction_pct"] is None and rows[2]["judged_by"] == "rule" and rows[2]["passed"] is False
+    assert rows[0]["judged_by"] is None and rows[0]["passed"] is None  # the baseline: nothing to judge
     doc = json.loads(write_paper_table(tmp_path / "paper_table.json", rows, DATA, mode="lockstep").read_text())
     assert doc["campaign"] == "paper" and doc["format"] == "hil.paper_table/2"
     assert doc["verdict"]["outcome"] == "error" and doc["passed"] is False
@@ -132,7 +136,8 @@ def test_a_small_real_campaign_writes_the_table_and_the_report(tmp_path, capsys)
     expect = (doc["rows"][0]["max_force_error_N"] - pl["max_force_error_N"]) / doc["rows"][0]["max_force_error_N"] * 100
     assert math.isclose(pl["max_reduction_pct"], expect, rel_tol=1e-9)
     assert pl["threshold"]["max_reduction_pct_band"] == pytest.approx([47.32, 67.32])
-    assert pl["verdict"] in ("inside", "outside", "outside_expected") and pl["form"] == "paper"
+    assert pl["verdict"] in ("inside", "outside") and pl["form"] == "paper" and pl["judged_by"] == "band"
+    assert pl["dut"] == "reference pl" and doc["rows"][0]["dut"] == "reference pid" and pl["firmware_version"]
     assert (tmp_path / pl["run_dir"] / "result.json").is_file()
     assert res.report_path is not None and res.report_path.is_file(), res.report_error
     assert doc["simulated_s"] == pytest.approx(4.0)

@@ -109,24 +109,43 @@ def test_threshold_check_judges_reductions_against_the_same_campaigns_pid():
     assert v.outcome == "error" and "c/pid" in v.line()
 
 
-def test_a_cell_the_file_expects_outside_is_reported_not_failed():
-    th = Threshold("c", "pl", (50.0, 70.0), None, "reported", "test", "test band", "friction the paper form cannot cancel",
-                   expected_max_band=(0.0, 20.0))
-    data = CampaignData(path=DATA.path, baseline="pid", conditions=("c",), controllers=("pid", "pl"),
-                        cells={("c", "pl"): th}, paper={}, paper_source="", claims=())
-    rows = build_rows([_cell("c", "pid", 200.0, 100.0), _cell("c", "pl", 180.0, 60.0)], data)
+def test_a_cell_outside_its_band_fails_the_campaign_and_is_counted_in_the_conformance():
+    """N of M paper figures: one per band of each asserted cell; one figure outside fails the campaign."""
+    data = CampaignData(path=DATA.path, baseline="pid", conditions=("c", "d"), controllers=("pid", "pl"),
+                        cells={("c", "pl"): Threshold("c", "pl", (50.0, 70.0), (40.0, None), "reported", "t", "t"),
+                               ("d", "pl"): Threshold("d", "pl", (10.0, 30.0), None, "reported", "t", "t")},
+                        paper={}, paper_source="", claims=())
+    runs = [_cell("c", "pid", 200.0, 100.0), _cell("c", "pl", 100.0, 50.0),  # 50 % / 50 %: both inside
+            _cell("d", "pid", 200.0, 100.0), _cell("d", "pl", 100.0, 90.0)]  # 50 %: outside [10, 30]
+    v = CampaignVerdict.of(build_rows(runs, data))
+    assert (v.figures, v.figures_inside) == (3, 2) and not v.conforms
+    assert v.outcome == "fail" and v.exit_code == 1
+    assert v.conformance_line().startswith("paper conformance FAIL: 2 of 3 paper figures inside their bands")
+    assert "d/pl max 50.00 % outside [10, 30] %" in v.conformance_line()
+    assert "2 of 3 paper figures inside their bands" in v.line() and "d/pl" in v.line()
+    assert v.as_dict()["conformance"] == {"figures": 3, "inside": 2, "outside": ["d/pl max 50.00 % outside [10, 30] %"],
+                                          "passed": False, "line": v.conformance_line()}
+    # all three inside: the campaign passes and says so
+    runs[3] = _cell("d", "pl", 160.0, 90.0)  # 20 %
+    v = CampaignVerdict.of(build_rows(runs, data))
+    assert (v.figures, v.figures_inside, v.outcome) == (3, 3, "pass") and v.conforms
+    assert v.conformance_line() == "paper conformance PASS: 3 of 3 paper figures inside their bands"
+
+
+def test_a_cell_the_paper_does_not_report_is_judged_against_the_same_conditions_baseline():
+    """The declared rule: at most worse_pct (10 %) above PID on the same condition, max and mean."""
+    assert DATA.unreported.worse_pct == 10.0  # declared in paper.toml [unreported]
+    data = CampaignData(path=DATA.path, baseline="pid", conditions=("c",), controllers=("pid", "pl"), cells={},
+                        paper={}, paper_source="", claims=())
+    rows = build_rows([_cell("c", "pid", 200.0, 100.0), _cell("c", "pl", 220.0, 110.0)], data)  # exactly 10 % worse
+    assert rows[1]["judged_by"] == "rule" and rows[1]["passed"] is True and rows[0]["judged_by"] is None
+    assert CampaignVerdict.of(rows).outcome == "pass"
+    rows = build_rows([_cell("c", "pid", 200.0, 100.0), _cell("c", "pl", 264.0, 90.0)], data)  # max 32 % worse
     v = CampaignVerdict.of(rows)
-    assert rows[1]["verdict"] == "outside_expected" and rows[1]["passed"] is None
-    assert any("friction the paper form cannot cancel" in w for w in rows[1]["failures"])
-    assert v.outcome == "pass" and v.outside_expected == ["c/pl"] and "outside as the campaign file expects" in v.line()
-    # outside the band the file expects it in as well (a broken compensator): a failure
-    rows = build_rows([_cell("c", "pid", 200.0, 100.0), _cell("c", "pl", 240.0, 60.0)], data)
-    v = CampaignVerdict.of(rows)
-    assert rows[1]["verdict"] == "outside" and v.outcome == "fail"
-    assert "also outside the expected [0, 20] %" in v.thresholds_failed[0]
-    # inside its band despite the note: a plain pass
-    rows = build_rows([_cell("c", "pid", 200.0, 100.0), _cell("c", "pl", 90.0, 60.0)], data)
-    assert rows[1]["verdict"] == "inside" and rows[1]["passed"] is True
+    assert rows[1]["passed"] is False and v.outcome == "fail" and (v.ruled, len(v.rule_failed)) == (1, 1)
+    assert "c/pl: max force error 264.0 N is 32.0 % above pid's 200.0 N" in v.rule_failed[0]
+    assert "0/1 unreported cells within the rule" in v.line()
+    assert "FAIL (rule)" in format_table(rows)
 
 
 # -- the campaign -------------------------------------------------------------------------
@@ -142,10 +161,25 @@ def _assert_run_passed(cell, what: str) -> None:
     assert cell.mean_force_error_N <= cell.max_force_error_N
 
 
+#: Paper figures inside their band on the calibrated plant (session campaign of 2026-12-20, lockstep, seed 0,
+#: each condition's own duration): pinned, so a change that moves one out of its band fails its test.  The
+#: other asserted figures are outside today; their tests check that the campaign judges them so (red).
+PINNED_FIGURES: dict[tuple[str, str], tuple[str, ...]] = {}
+#: unreported cells within the rule (at most 10 % worse than PID) on that campaign: pinned likewise
+PINNED_RULE: set[tuple[str, str]] = set()
+
+
+def _inside(red, band) -> bool:
+    lo, hi = band
+    return red is not None and red >= lo and (hi is None or red <= hi)
+
+
 @pytest.mark.hil_campaign
 @pytest.mark.parametrize("condition,controller", CELLS, ids=[f"{a}-{b}" for a, b in CELLS])
 def test_paper_cell(condition, controller, campaign, hil_record_run, request):
-    """One cell: the run passes its limits; where the paper reports a reduction, ours lies in its band."""
+    """One cell on real runs: both pass their limits; the cell's judgement (its paper band, or the unreported-cell
+    rule against PID) is what the band or rule says, and a miss fails the campaign and is named in its verdict;
+    pinned figures (in their band today) must stay there."""
     threshold = campaign.data.threshold(condition, controller)
     baseline = campaign.data.baseline
     if (controller != baseline and threshold is None
@@ -163,13 +197,29 @@ def test_paper_cell(condition, controller, campaign, hil_record_run, request):
     if cell.run_dir is not None:
         hil_record_run(cell.run_dir)
     _assert_run_passed(cell, f"{condition}/{controller}")
-    [row] = [r for r in build_rows([base, cell], campaign.data) if r["controller"] == controller]
+    rows = build_rows([base, cell], campaign.data)
+    row = rows[1]
+    verdict = CampaignVerdict.of(rows)
+    name = f"{condition}/{controller}"
     if threshold is None:
-        return  # tabled, not asserted: the paper reports nothing for this cell
-    if row["verdict"] == "outside_expected":
-        return  # reported in the table with the campaign file's reason (paper.toml expected_outside_band)
-    assert row["passed"], (f"{condition}/{controller} is outside the paper's band ({threshold.describe()}): "
-                           + "; ".join(row["failures"]))
+        allowed = 1.0 + campaign.data.unreported.worse_pct / 100.0
+        within = (cell.max_force_error_N <= base.max_force_error_N * allowed
+                  and cell.mean_force_error_N <= base.mean_force_error_N * allowed)
+        assert row["judged_by"] == "rule" and row["passed"] is within, row
+        assert (verdict.outcome == "pass") is within and (name in verdict.line()) is not within, verdict.line()
+        if (condition, controller) in PINNED_RULE:
+            assert within, f"{name} left the unreported-cell rule it met: " + "; ".join(row["failures"])
+        return
+    reductions = {"max": row["max_reduction_pct"], "mean": row["mean_reduction_pct"]}
+    bands = {ix: b for ix, b in threshold.bands() if b is not None}
+    inside = {ix: _inside(reductions[ix], b) for ix, b in bands.items()}
+    assert {f["index"]: f["inside"] for f in row["figures"]} == inside, row["figures"]
+    assert (verdict.figures, verdict.figures_inside) == (len(bands), sum(inside.values()))
+    assert (verdict.outcome == "pass") is all(inside.values()) and row["passed"] is all(inside.values())
+    assert (name in verdict.conformance_line()) is not all(inside.values()), verdict.conformance_line()
+    for ix in PINNED_FIGURES.get((condition, controller), ()):
+        assert inside[ix], (f"{name}: pinned paper figure left its band ({threshold.describe()}): "
+                            + "; ".join(row["failures"]))
 
 
 def test_variant_cells_rerun_the_asserted_cells_on_seeded_plants(tmp_path):

@@ -28,7 +28,7 @@ def runs(hil_out):
     """Baseline, correct PL. and sign-flipped PL. on the same condition (run once for the module)."""
     out = hil_out / "thresholds-can-fail"
     data = load_campaign_data()
-    wrong_cmd = (sys.executable, str(WRONG_DUT), "--sign-error", "G_xc3", "--controller", "pl")
+    wrong_cmd = (sys.executable, str(WRONG_DUT), "--sign-error", "G_xc3", "--controller", "{controller}")
     cs = CampaignSettings(conditions=(CONDITION,), controllers=("pl",), duration_s=DURATION_S)
     cells = make_cells(cs, data, out)
     wrong = [c for c in make_cells(CampaignSettings(conditions=(CONDITION,), controllers=("pl",),

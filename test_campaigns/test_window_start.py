@@ -10,10 +10,10 @@ every start.
 
 It does not hold today (strict xfail: the test fails the suite as soon as it passes, so the
 mark must then go).  Measured on the calibrated plant: table2-1 PL, VL+PL and VL turn
-``outside`` (below even the band the campaign file expects them in) at 0.5 s, where the
+``outside`` by more at 0.5 s, where the
 window begins as the 0.5 s reference ramp ends and the start transient is counted; and
 table2-1 VL's mean reduction sits on the paper band's lower edge (17.4 %), so it is
-``outside_expected`` up to 1.0 s and ``inside`` from 1.25 s.  The bands are not widened
+``outside`` up to 1.0 s and ``inside`` from 1.25 s.  The bands are not widened
 for it; docs/calibration.md has the figures.
 """
 

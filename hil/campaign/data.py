@@ -20,9 +20,9 @@ from hil_shared.errors import ConfigError
 DEFAULT_CAMPAIGN_FILE = Path(str(resources.files("hil.campaign") / "paper.toml"))
 ENV_CAMPAIGN_FILE = "HIL_CAMPAIGN_FILE"
 BASES = ("claim", "reported", "headline", "project")
-_TOP = {"version", "baseline", "matrix", "paper", "cells", "fuzz"}
+_TOP = {"version", "baseline", "matrix", "paper", "cells", "unreported", "fuzz"}
 _CELL_KEYS = {"max_reduction_pct", "mean_reduction_pct", "max_reduction_pct_min", "mean_reduction_pct_min",
-              "basis", "source", "tolerance", "expected_outside_band"}
+              "basis", "source", "tolerance"}
 _MATRIX_KEYS = {"conditions", "controllers", "conditions_of"}
 _FUZZ_KEYS = {"worse_rel": (0.0, 10.0), "worse_abs_N": (0.0, 1e4), "force_error_bound_N": (1.0, 1e6),
               "floor_margin_Pa": (0.0, 1e7), "relief_margin_Pa": (0.0, 1e8)}
@@ -35,9 +35,8 @@ class Threshold:
 
     ``max_band`` / ``mean_band`` are ``(lo, hi)``; ``hi`` is None for a one-sided bound
     (a claim "> 49 %" with no figure of the paper's own for the condition).
-    ``tolerance`` says where the band's width comes from; ``expected_outside_band``
-    (when set) says why this emulator is known to miss the band with the paper's
-    forms: such a cell outside its band is reported, not failed.
+    ``tolerance`` says where the band's width comes from.  A cell outside its band
+    fails the campaign, whatever the reason (``docs/calibration.md`` says why some do).
     """
 
     condition: str
@@ -47,11 +46,6 @@ class Threshold:
     basis: str = ""
     source: str = ""
     tolerance: str = ""
-    expected_outside_band: str = ""
-    #: where this emulator's figure is expected instead (our nominal figure +- a tolerance): a cell
-    #: outside the paper's band is "outside_expected" only inside these; outside both it fails
-    expected_max_band: tuple[float, float | None] | None = None
-    expected_mean_band: tuple[float, float | None] | None = None
 
     @property
     def max_reduction_pct_min(self) -> float | None:
@@ -74,11 +68,6 @@ class Threshold:
         out["basis"] = self.basis
         if self.tolerance:
             out["tolerance"] = self.tolerance
-        if self.expected_outside_band:
-            out["expected_outside_band"] = self.expected_outside_band
-            for ix, band in (("max", self.expected_max_band), ("mean", self.expected_mean_band)):
-                if band is not None:
-                    out[f"expected_{ix}_reduction_pct_band"] = list(band)
         return out
 
     def describe(self) -> str:
@@ -90,6 +79,25 @@ def band_text(band: Sequence[float | None]) -> str:
     """``[47.3, 67.3]`` or ``>= 49`` for a one-sided band."""
     lo, hi = band
     return f">= {lo:g}" if hi is None else f"[{lo:g}, {hi:g}]"
+
+
+@dataclass(frozen=True)
+class UnreportedRule:
+    """How a cell the paper reports nothing for is judged (``[unreported]``): against the same campaign's baseline.
+
+    A compensated controller may be worse than the baseline on the same condition by at
+    most ``worse_pct`` percent, for the max and for the mean force error:
+    ``E_ctrl <= E_baseline * (1 + worse_pct / 100)``.  Compensation (paper sec. IV) adds
+    feedforward to the PID loops; where it does not help it must at least not hurt.
+    """
+
+    worse_pct: float = 10.0
+
+    def allowed_N(self, baseline_N: float) -> float:
+        return baseline_N * (1.0 + self.worse_pct / 100.0)
+
+    def describe(self, baseline: str) -> str:
+        return f"at most {self.worse_pct:g} % worse than {baseline} on the same condition"
 
 
 @dataclass(frozen=True)
@@ -120,6 +128,8 @@ class CampaignData:
     paper_source: str
     claims: tuple[dict, ...]
     fuzz: FuzzLimits = field(default_factory=FuzzLimits)
+    #: the rule for the matrix cells without a paper band
+    unreported: UnreportedRule = field(default_factory=UnreportedRule)
     #: controller -> the conditions it runs on (default: every matrix condition)
     conditions_of: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
@@ -197,8 +207,9 @@ def load_campaign_data(path: str | os.PathLike | None = None) -> CampaignData:
     cells = _cells(doc.get("cells", {}), where, baseline, CONTROLLERS)
     paper, source, claims = _paper(doc.get("paper", {}), where)
     fuzz = _fuzz(doc.get("fuzz", {}), where)
+    unreported = _unreported(doc.get("unreported", {}), where)
     return CampaignData(path=p, baseline=baseline, conditions=conditions, controllers=controllers, cells=cells,
-                        paper=paper, paper_source=source, claims=claims, fuzz=fuzz,
+                        paper=paper, paper_source=source, claims=claims, fuzz=fuzz, unreported=unreported,
                         conditions_of=conditions_of)
 
 
@@ -228,24 +239,6 @@ def _cells(raw: Any, where: str, baseline: str, known: tuple[str, ...]) -> dict[
             if basis not in BASES:
                 raise ConfigError(f"{here}.basis = {basis!r}; expected one of {', '.join(BASES)}")
             texts = {}
-            expected = {}
-            raw_exp = t.get("expected_outside_band")
-            if raw_exp is not None:
-                eh = f"{here}.expected_outside_band"
-                if not isinstance(raw_exp, Mapping) or not isinstance(raw_exp.get("reason"), str) \
-                        or not raw_exp["reason"].strip():
-                    raise ConfigError(f"{eh} = {raw_exp!r}: expected a table with 'reason' (why this emulator misses "
-                                      f"the paper's band) and the band(s) our figure is expected in "
-                                      f"(max_reduction_pct / mean_reduction_pct = [lo, hi])")
-                bad = set(raw_exp) - {"reason", "max_reduction_pct", "mean_reduction_pct"}
-                if bad:
-                    raise ConfigError(f"{eh}: unknown key(s) {', '.join(sorted(bad))}")
-                for ix in ("max", "mean"):
-                    b = _band(raw_exp, ix, eh)
-                    if (b is None) != (bands[ix] is None):
-                        raise ConfigError(f"{eh}: needs {ix}_reduction_pct exactly where the cell has a {ix} band")
-                    expected[f"expected_{ix}_band"] = b
-                texts["expected_outside_band"] = raw_exp["reason"]
             for k in ("source", "tolerance"):
                 v = t.get(k, "" if k != "source" else None)
                 if not isinstance(v, str) or (k == "source" and not v.strip()):
@@ -255,7 +248,7 @@ def _cells(raw: Any, where: str, baseline: str, known: tuple[str, ...]) -> dict[
             if not texts["tolerance"] and any(b is not None and b[1] is not None for b in bands.values()):
                 raise ConfigError(f"{here}: a two-sided band needs its basis in 'tolerance'")
             cells[(cond, ctrl)] = Threshold(condition=cond, controller=ctrl, max_band=bands["max"],
-                                            mean_band=bands["mean"], basis=basis, **texts, **expected)
+                                            mean_band=bands["mean"], basis=basis, **texts)
     return cells
 
 
@@ -302,3 +295,14 @@ def _fuzz(raw: Any, where: str) -> FuzzLimits:
         raise ConfigError(f"{where}: fuzz has unknown key(s) {', '.join(sorted(bad))}; allowed: "
                           f"{', '.join(sorted(_FUZZ_KEYS))}")
     return FuzzLimits(**{k: _num(v, f"{where}: fuzz.{k}", *_FUZZ_KEYS[k]) for k, v in raw.items()})
+
+
+def _unreported(raw: Any, where: str) -> UnreportedRule:
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"{where}: [unreported] must be a table")
+    bad = set(raw) - {"worse_pct"}
+    if bad:
+        raise ConfigError(f"{where}: unreported has unknown key(s) {', '.join(sorted(bad))}; allowed: worse_pct")
+    if "worse_pct" not in raw:
+        return UnreportedRule()
+    return UnreportedRule(worse_pct=_num(raw["worse_pct"], f"{where}: unreported.worse_pct", 0.0, 100.0))

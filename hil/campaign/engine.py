@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import shlex
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,6 +68,9 @@ class CellRun:
     wall_s: float = 0.0
     result: RunResult | None = field(default=None, repr=False)
     variant: int | None = None  # the plant variant (None: nominal)
+    #: the DUT that ran: its command line, or ``reference <controller>`` for the bundled firmware
+    dut: str | None = None
+    firmware_version: str | None = None  # as the DUT reported it (or the campaign's --firmware-version)
 
     @property
     def ok(self) -> bool:
@@ -80,8 +84,25 @@ def _finite(v: Any) -> float | None:
     return float(v)
 
 
+def dut_text(spec: CellSpec) -> str:
+    """The DUT a cell asks for, as the table names it: its command line, or ``reference <controller>``."""
+    d = spec.request.dut
+    if d.dut_cmd:
+        return shlex.join(d.dut_cmd)
+    if d.dut_lib:
+        return f"library {d.dut_lib}"
+    if d.external:
+        return f"external {d.external}"
+    return f"reference {d.controller or spec.request.reference.controller}"
+
+
 def cell_from_result(condition: str, controller: str, res: RunResult, wall_s: float = 0.0) -> CellRun:
+    from hil.history import firmware_identity
+
+    fw, version = firmware_identity(res)
     return CellRun(condition=condition, controller=controller, outcome=res.outcome, reason=res.reason,
+                   dut=f"reference {res.dut.controller or controller}" if fw == "reference" else fw,
+                   firmware_version=version,
                    max_force_error_N=_finite(res.force_error.max_N), mean_force_error_N=_finite(res.force_error.mean_N),
                    rms_force_error_N=_finite(res.force_error.rms_N), run_dir=Path(res.run_dir),
                    simulated_s=_finite(res.duration_s) or 0.0,
@@ -97,7 +118,7 @@ def run_cell(cell: CellSpec) -> CellRun:
         res = run(cell.request, progress=False)
     except HilError as err:
         return CellRun(cell.condition, cell.controller, "error", f"{type(err).__name__}: {err}",
-                       wall_s=time.monotonic() - t0, variant=cell.variant)
+                       wall_s=time.monotonic() - t0, variant=cell.variant, dut=dut_text(cell))
     return dataclasses.replace(cell_from_result(cell.condition, cell.controller, res, time.monotonic() - t0),
                                variant=cell.variant)
 
@@ -151,7 +172,7 @@ def run_cells(cells: Sequence[CellSpec], jobs: int = 1, progress: Progress | Non
             c = cells[i]
             err = got if isinstance(got, BaseException) else TypeError(f"executor returned {type(got).__name__}")
             got = CellRun(c.condition, c.controller, "error", f"worker error: {type(err).__name__}: {err}",
-                          variant=c.variant)
+                          variant=c.variant, dut=dut_text(c))
         out[i] = got
         finished(i, got)
     return out  # type: ignore[return-value]

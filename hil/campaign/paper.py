@@ -62,8 +62,9 @@ class CampaignSettings:
     report: bool = setting(True, "build the HTML report", type=bool, scopes=H)
     rrd: str = setting("failed", "rerun .rrd files in the report: for runs that did not pass, for all, or none",
                        type=str, choices=("failed", "always", "never"), scopes=H)
-    ignore_thresholds: bool = setting(False, "exit 0 even when an asserted cell misses its threshold (runs that "
-                                      "error or miss their limits still count)", type=bool, scopes=H)
+    ignore_thresholds: bool = setting(False, "exit 0 even when cells miss their bands or the unreported-cell rule "
+                                      "(the verdict printed and written stays FAIL; runs that error or miss "
+                                      "their limits still count)", type=bool, scopes=H)
     executor: str = borrow(ExecutorSettings, "executor", scopes=H)
     scheduler: str | None = borrow(ExecutorSettings, "scheduler", scopes=H)
     dask_workers: int | None = borrow(ExecutorSettings, "dask_workers", scopes=H)
@@ -103,10 +104,11 @@ def make_cells(cs: CampaignSettings, data: CampaignData, out: Path,
                condition_objects: Sequence[Condition] = ()) -> list[CellSpec]:
     """The cells of a campaign, baseline first within each condition.
 
-    With ``dut_cmd``: if it contains ``{controller}``, every cell runs it with the id
-    substituted (your firmware provides every controller, baseline included);
-    otherwise it stands in for every non-baseline controller and the baseline is
-    the reference PID.
+    With ``dut_cmd`` the named firmware runs in every cell, the baseline's included:
+    with ``{controller}`` in the command, each cell runs it with its controller id
+    substituted (firmware that implements several laws); without it the firmware is one
+    law, so a campaign of more than the baseline is refused before anything starts,
+    naming the cells that would not run it (:func:`check_firmware_runs_everywhere`).
     """
     from dut_adapters.reference.control import CONTROLLERS
 
@@ -117,7 +119,6 @@ def make_cells(cs: CampaignSettings, data: CampaignData, out: Path,
     if data.baseline in ctrls:
         ctrls.remove(data.baseline)
     ctrls.insert(0, data.baseline)  # the baseline always runs: reductions need it
-    placeholder = _uses_placeholder(cs.dut_cmd)
     conds: list[str | Condition] = list(condition_objects) or list(cs.conditions or data.conditions)
     run = RunSettings(conditions_file=cs.conditions_file, mode=cs.mode, duration_s=cs.duration_s, seed=cs.seed,
                       plant_set=cs.plant_set, limit=cs.limit, record=cs.record, bus=cs.bus, out=str(out / "runs"))
@@ -128,13 +129,27 @@ def make_cells(cs: CampaignSettings, data: CampaignData, out: Path,
             only = data.conditions_of.get(ctrl)
             if ctrl != data.baseline and only is not None and cid not in only:
                 continue  # the campaign file runs this controller on other conditions only
-            use_dut = cs.dut_cmd is not None and (placeholder or ctrl != data.baseline)
+            use_dut = cs.dut_cmd is not None
             dut = DutChoice(dut_cmd=tuple(dut_cmd_for(cs.dut_cmd, ctrl))) if use_dut else DutChoice(controller=ctrl)
             ref = ReferenceOptions(controller=ctrl, nominal_set=cs.nominal_set) if not use_dut else ReferenceOptions()
             req = RunRequest(settings=dataclasses.replace(run, condition=cid), dut=dut, reference=ref,
                              condition=cond if isinstance(cond, Condition) else None)
             cells.append(CellSpec(condition=cid, controller=ctrl, request=req))
+    check_firmware_runs_everywhere(cs.dut_cmd, cells, data.baseline)
     return cells + variant_cells(cs, data, cells)
+
+
+def check_firmware_runs_everywhere(dut_cmd: Sequence[str] | None, cells: Sequence[CellSpec], baseline: str) -> None:
+    """ConfigError unless every cell runs the firmware named (a one-law command runs one controller only)."""
+    if dut_cmd is None or _uses_placeholder(dut_cmd):
+        return
+    others = [f"{c.condition}/{c.controller}" for c in cells if c.controller != baseline]
+    if others:
+        raise ConfigError(
+            f"--dut-cmd {shlex.join(dut_cmd)} has no {{controller}} placeholder, so it is one control law and "
+            f"would not run as {len(others)} cell(s): {', '.join(others[:8])}{' ...' if len(others) > 8 else ''}; "
+            f"give --controllers {baseline} to run it as the baseline on every condition, or put {{controller}} "
+            f"in the command (e.g. --dut-cmd ./my_fw --law {{controller}}) for firmware that implements every law")
 
 
 def variant_cells(cs: CampaignSettings, data: CampaignData, cells: Sequence[CellSpec]) -> list[CellSpec]:
@@ -182,7 +197,7 @@ class CampaignResult:
 
     def exit_code(self, ignore_thresholds: bool = False) -> int:
         v = self.verdict
-        if ignore_thresholds and v.outcome == "fail" and not v.runs_failed:
+        if ignore_thresholds and v.outcome == "fail" and not v.runs_failed:  # cells judged, not runs
             return 0
         return v.exit_code
 
@@ -209,6 +224,8 @@ def run_paper_campaign(cs: CampaignSettings | None = None, *, stream: TextIO | N
             print(f"{len(cells)} cells on {executor.describe()}", file=sys.stderr)
         runs = run_cells(cells, progress=Progress(sys.stderr if progress else None), executor=executor)
     wall = time.monotonic() - t0
+    if cs.firmware_version:  # the version the user states wins over the one the DUT reports
+        runs = [dataclasses.replace(c, firmware_version=cs.firmware_version) for c in runs]
     rows = build_rows(runs, data, base_dir=out)
     sim = sum(c.simulated_s for c in runs)
     table = write_paper_table(out / "paper_table.json", rows, data, mode=cs.mode, duration_s=cs.duration_s,
@@ -216,6 +233,7 @@ def run_paper_campaign(cs: CampaignSettings | None = None, *, stream: TextIO | N
                               wall_s=round(wall, 3), simulated_s=round(sim, 3))
     verdict = CampaignVerdict.of(rows)
     print(format_table(rows), file=stream)
+    print(verdict.conformance_line(), file=stream)
     report_path = report_error = None
     if cs.report:
         try:

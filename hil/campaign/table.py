@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from hil.campaign.data import CampaignData, Threshold, band_text
+import math
+
+from hil.campaign.data import CampaignData, Threshold, UnreportedRule, band_text
 from hil.campaign.engine import CellRun
 from hil_shared.metrics import reduction_rate_pct
 
@@ -29,11 +31,49 @@ from hil_shared.rundir import write_json
 TABLE_FORMAT = "hil.paper_table/2"
 
 
-def _threshold_verdict(th: Threshold | None, max_red: float | None, mean_red: float | None,
-                       cell: CellRun, base: CellRun | None, baseline: str) -> tuple[str | None, list[str]]:
-    """The cell's verdict (inside | outside | outside_expected | None when not asserted) and why."""
-    if th is None:
-        return None, []
+def _band_verdict(th: Threshold, max_red: float | None, mean_red: float | None,
+                  cell: CellRun, base: CellRun | None, baseline: str) -> tuple[str, list[str], list[dict]]:
+    """An asserted cell: ``inside`` | ``outside``, why, and each paper figure (band) with ``inside`` true/false."""
+    why = _runs_missing(cell, base, baseline)
+    runs_broke = bool(why)
+    figures = []
+    for (ix, band), red in zip(th.bands(), (max_red, mean_red)):
+        if band is None:
+            continue
+        lo, hi = band
+        inside = False
+        if runs_broke:
+            pass
+        elif red is None:
+            why.append(f"{ix}-error reduction undefined (needs both runs' {ix} error)")
+        elif red < lo:
+            why.append(f"{ix}-error reduction {red:.2f} % < {lo:g} % ({th.basis})")
+        elif hi is not None and red > hi:
+            why.append(f"{ix}-error reduction {red:.2f} % > {hi:g} % ({th.basis}: better than the paper's rig "
+                       f"by more than the tolerance)")
+        else:
+            inside = True
+        figures.append({"index": ix, "band": list(band), "ours_pct": red, "inside": inside})
+    return ("inside" if not why else "outside"), why, figures
+
+
+def _rule_verdict(rule: UnreportedRule, cell: CellRun, base: CellRun | None,
+                  baseline: str) -> tuple[str, list[str]]:
+    """A cell the paper reports nothing for: ``inside`` the rule (no more than worse_pct worse than the baseline)."""
+    why = _runs_missing(cell, base, baseline)
+    if not why:
+        for ix in ("max", "mean"):
+            ours, theirs = getattr(cell, f"{ix}_force_error_N"), getattr(base, f"{ix}_force_error_N")
+            if ours is None or theirs is None:
+                why.append(f"{ix} force error undefined (needs both runs' {ix} error)")
+            elif ours > rule.allowed_N(theirs):
+                worse = (ours / theirs - 1.0) * 100.0 if theirs > 0 else math.inf
+                why.append(f"{ix} force error {ours:.1f} N is {worse:.1f} % above {baseline}'s {theirs:.1f} N "
+                           f"(rule: {rule.describe(baseline)})")
+    return ("inside" if not why else "outside"), why
+
+
+def _runs_missing(cell: CellRun, base: CellRun | None, baseline: str) -> list[str]:
     why = []
     if not cell.ok:
         why.append(f"run errored: {cell.reason}")
@@ -41,35 +81,7 @@ def _threshold_verdict(th: Threshold | None, max_red: float | None, mean_red: fl
         why.append(f"no {baseline} baseline run for {cell.condition}")
     elif not base.ok:
         why.append(f"{baseline} baseline run errored: {base.reason}")
-    if why:
-        return "outside", why
-    for (ix, band), red in zip(th.bands(), (max_red, mean_red)):
-        if band is None:
-            continue
-        lo, hi = band
-        if red is None:
-            why.append(f"{ix}-error reduction undefined (needs both runs' {ix} error)")
-        elif red < lo:
-            why.append(f"{ix}-error reduction {red:.2f} % < {lo:g} % ({th.basis})")
-        elif hi is not None and red > hi:
-            why.append(f"{ix}-error reduction {red:.2f} % > {hi:g} % ({th.basis}: better than the paper's rig "
-                       f"by more than the tolerance)")
-    if not why:
-        return "inside", []
-    if th.expected_outside_band and all("undefined" not in w for w in why):
-        missed = [f"{ix}-error reduction {red:.2f} % also outside the expected {band_text(band)} %"
-                  for (ix, band), red in zip(((("max", th.expected_max_band)), ("mean", th.expected_mean_band)),
-                                             (max_red, mean_red))
-                  if band is not None and red is not None and not _inside(red, band)]
-        if not missed:
-            return "outside_expected", why + [f"expected: {th.expected_outside_band}"]
-        return "outside", why + missed
-    return "outside", why
-
-
-def _inside(value: float, band: Sequence[float | None]) -> bool:
-    lo, hi = band
-    return value >= lo and (hi is None or value <= hi)
+    return why
 
 
 def build_rows(cells: Iterable[CellRun], data: CampaignData, base_dir: Path | None = None) -> list[dict]:
@@ -86,7 +98,13 @@ def build_rows(cells: Iterable[CellRun], data: CampaignData, base_dir: Path | No
             max_red = reduction_rate_pct(base.max_force_error_N, c.max_force_error_N)
             mean_red = reduction_rate_pct(base.mean_force_error_N, c.mean_force_error_N)
         th = data.threshold(c.condition, c.controller)
-        verdict, why = _threshold_verdict(th, max_red, mean_red, c, base, data.baseline)
+        verdict, why, figures, judged_by = None, [], [], None
+        if th is not None:
+            judged_by = "band"
+            verdict, why, figures = _band_verdict(th, max_red, mean_red, c, base, data.baseline)
+        elif c.controller != data.baseline:
+            judged_by = "rule"
+            verdict, why = _rule_verdict(data.unreported, c, base, data.baseline)
         passed = {"inside": True, "outside": False}.get(verdict) if verdict else None
         paper = data.paper_figures(c.condition, c.controller)
         if not paper and c.controller in OUR_CONTROLLERS:  # ours beside the paper form it extends (pl+ -> pl)
@@ -101,6 +119,7 @@ def build_rows(cells: Iterable[CellRun], data: CampaignData, base_dir: Path | No
                     pass
         rows.append({
             "condition": c.condition, "controller": c.controller,
+            "dut": c.dut, "firmware_version": c.firmware_version,
             "outcome": c.outcome, "ok": c.ok, "reason": c.reason,
             "max_force_error_N": c.max_force_error_N, "mean_force_error_N": c.mean_force_error_N,
             "rms_force_error_N": c.rms_force_error_N,
@@ -112,6 +131,9 @@ def build_rows(cells: Iterable[CellRun], data: CampaignData, base_dir: Path | No
             "threshold": th.as_dict() if th is not None else None,
             "band": ({ix: list(b) for ix, b in th.bands() if b is not None} if th is not None else None),
             "form": "ours" if c.controller in OUR_CONTROLLERS else "paper",
+            "judged_by": judged_by,
+            "rule": data.unreported.describe(data.baseline) if judged_by == "rule" else None,
+            "figures": figures,
             "verdict": verdict, "passed": passed, "failures": why,
             "simulated_s": c.simulated_s, "wall_s": c.wall_s, "run_dir": run_dir,
         })
@@ -140,7 +162,14 @@ def _variant_summary(c: CellRun, variants: Sequence[CellRun], baseline: str) -> 
 
 @dataclass
 class CampaignVerdict:
-    """The campaign's outcome and why, derived from its rows (the one source every output reads)."""
+    """The campaign's outcome and why, derived from its rows (the one source every output reads).
+
+    Three judgements, each counted and printed: the runs against their own limits,
+    the **paper conformance** (every paper figure -- the max or mean reduction of an
+    asserted cell -- inside its band: ``N of M paper figures inside their bands``) and
+    the cells the paper does not report, against the campaign file's rule.  Any miss
+    fails the campaign; nothing excuses a cell.
+    """
 
     outcome: str
     runs: int
@@ -149,26 +178,44 @@ class CampaignVerdict:
     runs_failed: list[str] = field(default_factory=list)
     asserted: int = 0
     thresholds_failed: list[str] = field(default_factory=list)
-    #: asserted cells outside their band for a reason the campaign file states (reported, not failed)
-    outside_expected: list[str] = field(default_factory=list)
+    #: paper conformance: the paper figures (bands) of the asserted cells, and those inside
+    figures: int = 0
+    figures_inside: int = 0
+    figures_outside: list[str] = field(default_factory=list)  # "cond/ctrl max 35.80 % outside [47.32, 67.32] %"
+    #: cells the paper does not report, judged by the campaign file's rule
+    ruled: int = 0
+    rule_failed: list[str] = field(default_factory=list)
 
     @classmethod
     def of(cls, rows: Sequence[Mapping[str, Any]]) -> "CampaignVerdict":
-        errored = [f"{r['condition']}/{r['controller']}: {r.get('reason')}" for r in rows if r.get("outcome") == "error"]
-        failed = [f"{r['condition']}/{r['controller']}: {r.get('reason')}" for r in rows if r.get("outcome") == "fail"]
+        def name(r):
+            return f"{r['condition']}/{r['controller']}"
+
+        errored = [f"{name(r)}: {r.get('reason')}" for r in rows if r.get("outcome") == "error"]
+        failed = [f"{name(r)}: {r.get('reason')}" for r in rows if r.get("outcome") == "fail"]
         asserted = [r for r in rows if r.get("threshold")]
-        th_failed = [f"{r['condition']}/{r['controller']}: " + "; ".join(r.get("failures") or ["no verdict"])
-                     for r in asserted if r.get("passed") is not True and r.get("outcome") != "error"
-                     and r.get("verdict") != "outside_expected"]
-        expected = [f"{r['condition']}/{r['controller']}" for r in asserted if r.get("verdict") == "outside_expected"]
-        outcome = "error" if errored else ("fail" if failed or th_failed else "pass")
+        th_failed = [f"{name(r)}: " + "; ".join(r.get("failures") or ["no verdict"])
+                     for r in asserted if r.get("passed") is not True]
+        figures = [(r, f) for r in asserted for f in _figures_of(r)]
+        outside = [f"{name(r)} {f['index']} " + ("-" if f.get("ours_pct") is None else f"{f['ours_pct']:.2f} %")
+                   + f" outside {band_text(f['band'])} %" for r, f in figures if not f.get("inside")]
+        ruled = [r for r in rows if r.get("judged_by") == "rule"]
+        rule_failed = [f"{name(r)}: " + "; ".join(r.get("failures") or ["no verdict"])
+                       for r in ruled if r.get("passed") is not True]
+        outcome = "error" if errored else ("fail" if failed or th_failed or rule_failed else "pass")
         return cls(outcome=outcome, runs=len(rows), runs_passed=sum(1 for r in rows if r.get("outcome") == "pass"),
                    errored=errored, runs_failed=failed, asserted=len(asserted), thresholds_failed=th_failed,
-                   outside_expected=expected)
+                   figures=len(figures), figures_inside=len(figures) - len(outside), figures_outside=outside,
+                   ruled=len(ruled), rule_failed=rule_failed)
 
     @property
     def passed(self) -> bool:
         return self.outcome == "pass"
+
+    @property
+    def conforms(self) -> bool:
+        """Every paper figure inside its band."""
+        return self.figures_inside == self.figures and not self.thresholds_failed
 
     @property
     def exit_code(self) -> int:
@@ -176,29 +223,44 @@ class CampaignVerdict:
 
         return {"pass": EXIT_PASS, "fail": EXIT_FAIL, "error": EXIT_ERROR}[self.outcome]
 
+    def conformance_line(self) -> str:
+        """``paper conformance PASS|FAIL: N of M paper figures inside their bands`` (and which are not)."""
+        head = (f"paper conformance {'PASS' if self.conforms else 'FAIL'}: {self.figures_inside} of {self.figures} "
+                f"paper figures inside their bands")
+        if self.figures_outside:
+            head += " -- outside: " + "; ".join(self.figures_outside)
+        return head
+
     def line(self) -> str:
         """One line: the outcome and, when not pass, why (the last line the campaign prints)."""
         head = (f"campaign {self.outcome.upper()}: {self.runs_passed}/{self.runs} runs passed, "
-                f"{self.asserted - len(self.thresholds_failed) - len(self.outside_expected)}/{self.asserted} asserted cells "
-                f"inside their bands" + (f", {len(self.outside_expected)} outside as the campaign file expects "
-                                         f"({', '.join(self.outside_expected)})" if self.outside_expected else ""))
+                f"{self.figures_inside} of {self.figures} paper figures inside their bands, "
+                f"{self.ruled - len(self.rule_failed)}/{self.ruled} unreported cells within the rule")
         why = []
-        if self.errored:
-            why.append(f"{len(self.errored)} run(s) errored: " + "; ".join(self.errored[:3])
-                       + (" ..." if len(self.errored) > 3 else ""))
-        if self.runs_failed:
-            why.append(f"{len(self.runs_failed)} run(s) missed their limits: " + "; ".join(self.runs_failed[:3])
-                       + (" ..." if len(self.runs_failed) > 3 else ""))
-        if self.thresholds_failed:
-            why.append(f"{len(self.thresholds_failed)} asserted cell(s) failed: "
-                       + "; ".join(self.thresholds_failed[:3]) + (" ..." if len(self.thresholds_failed) > 3 else ""))
+        for items, what in ((self.errored, "run(s) errored"), (self.runs_failed, "run(s) missed their limits"),
+                            (self.thresholds_failed, "asserted cell(s) outside their bands"),
+                            (self.rule_failed, "unreported cell(s) beyond the rule")):
+            if items:
+                why.append(f"{len(items)} {what}: " + "; ".join(items[:3]) + (" ..." if len(items) > 3 else ""))
         return head + (" -- " + " | ".join(why) if why else "")
 
     def as_dict(self) -> dict:
         return {"outcome": self.outcome, "runs": self.runs, "runs_passed": self.runs_passed, "errored": self.errored,
                 "runs_failed": self.runs_failed, "asserted": self.asserted,
-                "thresholds_failed": self.thresholds_failed, "outside_expected": self.outside_expected,
+                "thresholds_failed": self.thresholds_failed,
+                "conformance": {"figures": self.figures, "inside": self.figures_inside,
+                                "outside": self.figures_outside, "passed": self.conforms,
+                                "line": self.conformance_line()},
+                "unreported": {"cells": self.ruled, "failed": self.rule_failed},
                 "line": self.line()}
+
+
+def _figures_of(row: Mapping[str, Any]) -> list[dict]:
+    """The paper figures of an asserted row (rows of an older table: one per band, inside when the row passed)."""
+    if row.get("figures"):
+        return list(row["figures"])
+    return [{"index": ix, "band": b, "ours_pct": row.get(f"{ix}_reduction_pct"), "inside": row.get("passed") is True}
+            for ix, b in (row.get("band") or {}).items()]
 
 
 def _fmt(v: Any, nd: int = 1) -> str:
@@ -212,15 +274,18 @@ def _fmt(v: Any, nd: int = 1) -> str:
 def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """Ours beside the paper's, one line per row: errors (N), reductions (%), threshold, verdicts."""
     head = ["condition", "ctrl", "form", "run", "max N", "(paper)", "mean N", "(paper)", "max red %", "(paper)",
-            "mean red %", "(paper)", "band %", "cell"]
+            "mean red %", "(paper)", "band %", "cell", "DUT", "fw version"]
     with_variants = any("variants" in r for r in rows)
     if with_variants:
-        head[-1:-1] = ["worst max/mean red % (variants)"]
+        head[-3:-3] = ["worst max/mean red % (variants)"]
     lines = []
     for r in rows:
         band = r.get("band") or {}
-        th_text = ",".join(f"{ix} {band_text(b)}" for ix, b in band.items()) if band else "-"
-        cell = {"inside": "pass", "outside": "FAIL", "outside_expected": "outside (expected)"}.get(r.get("verdict"), "-")
+        th_text = ",".join(f"{ix} {band_text(b)}" for ix, b in band.items()) if band else (
+            "rule" if r.get("judged_by") == "rule" else "-")
+        cell = {"inside": "pass", "outside": "FAIL"}.get(r.get("verdict"), "-")
+        if r.get("judged_by") == "rule" and r.get("verdict"):
+            cell += " (rule)"
         if r.get("verdict") is None and r.get("passed") is not None:  # rows of an older table
             cell = "pass" if r.get("passed") else "FAIL"
         lines.append([r["condition"], r["controller"], r.get("form", "-"), r.get("outcome", "-"),
@@ -228,12 +293,12 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
                       _fmt(r.get("mean_force_error_N")), _fmt(r.get("paper_mean_force_error_N")),
                       _fmt(r.get("max_reduction_pct")), _fmt(r.get("paper_max_reduction_pct")),
                       _fmt(r.get("mean_reduction_pct")), _fmt(r.get("paper_mean_reduction_pct")),
-                      th_text, cell])
+                      th_text, cell, r.get("dut") or "-", r.get("firmware_version") or "-"])
         if with_variants:
             worst = "-" if "variants" not in r else (f"{_fmt(r.get('worst_max_reduction_pct'))} / "
                                                      f"{_fmt(r.get('worst_mean_reduction_pct'))} "
                                                      f"({len(r['variants'])})")
-            lines[-1][-1:-1] = [worst]
+            lines[-1][-3:-3] = [worst]
     widths = [max(len(str(x)) for x in col) for col in zip(head, *lines)] if lines else [len(h) for h in head]
     out = ["  ".join(h.ljust(w) for h, w in zip(head, widths)), "  ".join("-" * w for w in widths)]
     for ln in lines:

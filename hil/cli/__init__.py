@@ -5,6 +5,10 @@ and ``run(args) -> int`` (the exit status).  Modules are imported only when thei
 subcommand runs, so ``hil run`` never pays for the reports.  Adding a subcommand is
 adding a module and a line here.  Exit statuses are the same for every subcommand
 (:data:`hil.verdict.EXIT_CODES_HELP`).
+
+``--`` ends the harness's options: the rest of the line is passed to the firmware,
+appended to ``--dut-cmd`` (``hil run``, ``hil campaign``) or, on ``hil rerun``, to the
+new or the recorded firmware's command (:func:`split_firmware_args`; docs/dut.md).
 """
 
 from __future__ import annotations
@@ -17,6 +21,11 @@ from typing import Sequence
 from hil import __version__
 from hil_shared.errors import ConfigError, HilError
 from hil.verdict import EXIT_CODES_HELP, EXIT_CONFIG, EXIT_ERROR, EXIT_INTERRUPTED
+
+#: subcommands whose firmware takes the arguments after ``--``
+FIRMWARE_ARGS_COMMANDS = ("run", "campaign", "rerun")
+FIRMWARE_ARGS_HELP = ("-- ARG ...: everything after -- is passed to the firmware, appended to --dut-cmd "
+                      "(hil rerun: to the new or the recorded firmware's command)")
 
 #: subcommand name -> module (under hil.cli) and one line of help
 SUBCOMMANDS = {
@@ -51,10 +60,37 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"hil (pcds-hil) {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
     for name, (_, text) in SUBCOMMANDS.items():
-        sp = sub.add_parser(name, help=text, description=text, epilog=EXIT_CODES_HELP)
+        description = text if name not in FIRMWARE_ARGS_COMMANDS else f"{text}. {FIRMWARE_ARGS_HELP}"
+        sp = sub.add_parser(name, help=text, description=description, epilog=EXIT_CODES_HELP)
         if only is None or only == name:
             _module(name).configure(sp)
     return parser
+
+
+def split_firmware_args(argv: Sequence[str]) -> tuple[list[str], list[str] | None]:
+    """``(harness argv, firmware args)``: the line split at its first ``--`` (None: there was none)."""
+    argv = list(argv)
+    if "--" not in argv:
+        return argv, None
+    i = argv.index("--")
+    return argv[:i], argv[i + 1:]
+
+
+def apply_firmware_args(args: argparse.Namespace, firmware_args: list[str] | None) -> None:
+    """Append the arguments after ``--`` to ``--dut-cmd``; ConfigError where there is no firmware to take them."""
+    args.firmware_args = firmware_args
+    if firmware_args is None:
+        return
+    if args.command not in FIRMWARE_ARGS_COMMANDS:
+        raise ConfigError(f"hil {args.command} runs no firmware: nothing takes the arguments after -- "
+                          f"({' '.join(firmware_args) or 'none'})")
+    if getattr(args, "dut_cmd", None):
+        args.dut_cmd = [*args.dut_cmd, *firmware_args]
+        args.firmware_args = None  # taken
+    elif args.command != "rerun":  # rerun appends them to the recorded firmware's command itself
+        raise ConfigError(f"the arguments after -- ({' '.join(firmware_args) or 'none'}) are for your firmware: "
+                          f"name it with --dut-cmd, e.g. hil {args.command} ... --dut-cmd ./my_fw -- "
+                          f"{' '.join(firmware_args)}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -67,7 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             from plant_emulator.session import main as emulate
 
             return emulate(argv[1:])
+        argv, firmware_args = split_firmware_args(argv)
         args = build_parser(only=name or "__none__").parse_args(argv)
+        apply_firmware_args(args, firmware_args)
         return int(_module(args.command).run(args) or 0)
     except ConfigError as err:
         print(f"hil {name or ''}: configuration error: {err}".replace("  ", " "), file=sys.stderr)

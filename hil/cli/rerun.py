@@ -34,6 +34,15 @@ def run(args: argparse.Namespace) -> int:
 
     req = RunRequest.of_run(args.run_dir)
     new_dut = settings.values_from_args(DutChoice, args)
+    extra = getattr(args, "firmware_args", None)  # after --, with no new --dut-cmd: for the recorded firmware
+    if extra is not None:
+        from hil_shared.errors import ConfigError
+
+        if new_dut or not req.dut.dut_cmd:
+            raise ConfigError(f"hil rerun: the arguments after -- ({' '.join(extra)}) are for a firmware command, "
+                              f"and the recorded run's DUT has none (it is "
+                              f"{req.dut.label() if not new_dut else 'the new DUT given'}); name it with --dut-cmd")
+        new_dut = {"dut_cmd": (*req.dut.dut_cmd, *extra)}
     if new_dut:
         req = dataclasses.replace(req, dut=DutChoice(**new_dut))
         if new_dut.get("controller"):
