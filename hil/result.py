@@ -65,7 +65,8 @@ def build(r: ResolvedRun, rd: RunDir, summary: EmulatorSummary | None, summary_p
         settings={"run": settings.to_mapping(s), "dut": settings.to_mapping(r.dut),
                   "reference": settings.to_mapping(r.request.reference),
                   "limits": [lim.text() for lim in r.limits]},
-        notes=list(sup.notes), versions=versions(), files=rd.existing())
+        notes=list(sup.notes), undeclared_environment=dict(sup.undeclared_environment), versions=versions(),
+        files=rd.existing())
 
 
 def _faults(emu: EmulatorSummary, scheduled: list[dict]) -> dict:

@@ -24,6 +24,7 @@ from typing import TextIO
 from hil_shared.documents import DocumentError, DutInfo, DutReport, EmulatorSummary, RunResult
 from hil_shared.errors import DutError, HilError
 from hil import result as result_mod
+from hil.environment import undeclared_environment, undeclared_note, warn_undeclared
 from hil.processes import EmulatorProcess, dut_adapter_for
 from hil.progress import Progress
 from hil.spec import ResolvedRun, RunRequest, resolve
@@ -71,6 +72,11 @@ def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunRes
     s = r.settings
     bar = Progress.to(progress, f"{r.condition.id} {r.dut.label()} {s.mode}")
     sup = Supervision()
+    stray = undeclared_environment()
+    if stray:
+        warn_undeclared(stray)
+        sup.notes.append(undeclared_note(stray))
+        sup.undeclared_environment = stray
     started_at = now_iso()
     t0 = time.monotonic()
     emu: EmulatorProcess | None = None

@@ -67,6 +67,8 @@ class Supervision:
     dut_stderr_tail: str = ""
     emulator_stderr_tail: str = ""
     notes: list[str] = field(default_factory=list)
+    #: PCDS_* variables in the harness's environment: no settings, recorded (hil.environment)
+    undeclared_environment: dict[str, str] = field(default_factory=dict)
 
 
 def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[str, Any]:

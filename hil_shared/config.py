@@ -8,8 +8,9 @@ them: unknown keys, wrong units, wrong types and out-of-range values raise
 allowed.  Nothing is ever evaluated as code.
 
 Precedence, highest first: explicit overrides (function arguments, CLI
-options), then environment variables (when the schema has an ``env_prefix``),
-then the file, then the declared defaults.
+options, the run's declared ``plant_set`` / ``nominal_set`` settings), then the
+file, then the declared defaults.  The environment is no layer: a value that
+changes a run must be a declared setting, recorded in ``run_spec.json``.
 
 A value in a file may be written plainly (``beta_e = 1.2e9``) or as a table
 that carries its unit and where it comes from::
@@ -103,7 +104,6 @@ class Schema:
 
     name: str
     keys: Iterable[Key]
-    env_prefix: str | None = None
     _by_name: dict[str, Key] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -151,34 +151,15 @@ class Schema:
             out[name] = key.check(value, where)
         return out
 
-    def from_env(self, environ: Mapping[str, str] | None = None) -> dict[str, Any]:
-        """Values set through ``{env_prefix}{NAME}`` environment variables (dots become ``_``)."""
-        if not self.env_prefix:
-            return {}
-        environ = os.environ if environ is None else environ
-        found: dict[str, Any] = {}
-        for key in self.keys:
-            var = self.env_prefix + key.name.replace(".", "_").upper()
-            if var in environ:
-                text = environ[var]
-                try:
-                    value: Any = parse_scalar(text, key.type)
-                except ValueError as err:
-                    raise ConfigError(f"environment {var}={text!r}: expected {key.allowed()}") from err
-                found[key.name] = key.check(value, f"environment {var}")
-        return found
-
     def load(
         self,
         path: str | os.PathLike | None = None,
         overrides: Mapping[str, Any] | None = None,
-        environ: Mapping[str, str] | None = None,
     ) -> dict[str, Any]:
-        """Defaults, then the file, then the environment, then ``overrides``."""
+        """Defaults, then the file, then ``overrides``."""
         values = self.defaults()
         if path is not None:
             values.update(self.validate(read_toml_flat(path), str(path), partial=True))
-        values.update(self.from_env(environ))
         if overrides:
             values.update(self.validate(overrides, "overrides", partial=True))
         return values

@@ -366,6 +366,8 @@ class RunResult(Document):
     bus: dict[str, Any] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: variables of the harness's environment that look like settings and are none (PCDS_*): warned, never applied
+    undeclared_environment: dict[str, str] = field(default_factory=dict)
     versions: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
 

@@ -164,9 +164,19 @@ def _assert_run_passed(cell, what: str) -> None:
 #: Paper figures inside their band on the calibrated plant (session campaign of 2026-12-20, lockstep, seed 0,
 #: each condition's own duration): pinned, so a change that moves one out of its band fails its test.  The
 #: other asserted figures are outside today; their tests check that the campaign judges them so (red).
-PINNED_FIGURES: dict[tuple[str, str], tuple[str, ...]] = {}
-#: unreported cells within the rule (at most 10 % worse than PID) on that campaign: pinned likewise
-PINNED_RULE: set[tuple[str, str]] = set()
+#: Measured there: 6 of 18 paper figures inside (table1-2 PT 88.7 / 93.0 %, table2-1 VL max 20.4 %, table2-2 VL
+#: mean 27.3 %, table2-2 VL+PL max 79.4 %, table3-2 F+L max 44.6 %).
+PINNED_FIGURES: dict[tuple[str, str], tuple[str, ...]] = {
+    ("table1-2", "pt"): ("max", "mean"), ("table2-1", "vl"): ("max",), ("table2-2", "vl"): ("mean",),
+    ("table2-2", "vlpl"): ("max",), ("table3-2", "fl"): ("max",)}
+#: unreported cells within the rule (at most 10 % worse than PID) on that campaign: pinned likewise (24 of 26;
+#: table3-1 PL, 32 % worse than PID on the max, and table3-2 VL+PL, 27 %, break it)
+PINNED_RULE: set[tuple[str, str]] = {
+    ("table1-1", "vl"), ("table1-1", "pl"), ("table1-1", "vlpl"), ("table1-1", "fl"), ("table1-2", "vl"),
+    ("table1-2", "pl"), ("table1-2", "vlpl"), ("table1-2", "fl"), ("table2-1", "pt"), ("table2-1", "fl"),
+    ("table2-1", "pl+"), ("table2-1", "vlpl+"), ("table2-2", "pt"), ("table2-2", "fl"), ("table2-2", "pl+"),
+    ("table2-2", "vlpl+"), ("table3-1", "pt"), ("table3-1", "vl"), ("table3-1", "vlpl"), ("table3-1", "fl+"),
+    ("table3-2", "pt"), ("table3-2", "vl"), ("table3-2", "pl"), ("table3-2", "fl+")}
 
 
 def _inside(red, band) -> bool:

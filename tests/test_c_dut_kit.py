@@ -95,7 +95,7 @@ def _defines(path: Path) -> dict[str, str]:
 
 
 def test_generated_headers_carry_the_declared_values_exactly(kit):
-    nominal = load_nominal_params(environ={}).values
+    nominal = load_nominal_params().values
     defines = _defines(kit.include_dir / "reference_params.h")
     for key, value in nominal.items():
         macro = "NOMINAL_" + key.replace(".", "_").upper()

@@ -14,7 +14,6 @@ SCHEMA = Schema(
         Key("stages", 4, "", "integrator sub-steps", min=1, max=100, type=int),
         Key("mode", "lockstep", "", "clock", type=str, choices=("lockstep", "realtime")),
     ],
-    env_prefix="DEMO_",
 )
 
 
@@ -68,11 +67,9 @@ def test_types_are_checked_without_evaluating_anything():
         SCHEMA.validate({"mode": "fast"})
 
 
-def test_precedence_overrides_then_environment_then_file(tmp_path):
+def test_precedence_overrides_then_file_and_no_environment(tmp_path, monkeypatch):
     f = tmp_path / "p.toml"
     f.write_text("stages = 8\nbeta_e = 1e9\n")
-    env = {"DEMO_STAGES": "16"}
-    values = SCHEMA.load(f, overrides={"beta_e": 2e9}, environ=env)
-    assert values == {"beta_e": 2e9, "stages": 16, "mode": "lockstep"}
-    with pytest.raises(ConfigError, match="DEMO_STAGES"):
-        SCHEMA.load(environ={"DEMO_STAGES": "many"})
+    monkeypatch.setenv("DEMO_STAGES", "16")  # the environment is no layer (issue 19: every knob is a setting)
+    values = SCHEMA.load(f, overrides={"beta_e": 2e9})
+    assert values == {"beta_e": 2e9, "stages": 8, "mode": "lockstep"}

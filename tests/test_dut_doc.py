@@ -24,7 +24,7 @@ def test_generated_sections_equal_what_the_code_renders():
 
 def test_chamber_sensor_scale_is_per_kilopascal_as_the_nominal_file_says():
     text = DUT_DOC.read_text()
-    gain = load_nominal_params(environ={}).values["sensors.pressure_gain_mV_per_Pa"]
+    gain = load_nominal_params().values["sensors.pressure_gain_mV_per_Pa"]
     assert f"/ {gain * 1e3:g} mV/kPa" in text
     assert "0.4 mV/Pa" not in text  # the old doc's 1000x error
 

@@ -101,9 +101,11 @@ def test_replace_revalidates():
         p.replace({"mass.K": -1.0})
 
 
-def test_environment_layer():
-    p = load_plant_params(environ={"PCDS_PLANT_MASS_M_T": "21.5"})
-    assert p.mass.m_t == 21.5
+def test_the_environment_is_no_layer_of_the_plant_parameters(monkeypatch):
+    """A PCDS_PLANT_* variable changes nothing: parameters change through the declared plant_set setting."""
+    monkeypatch.setenv("PCDS_PLANT_MASS_M_T", "21.5")
+    assert load_plant_params().mass.m_t == 25.0
+    assert load_plant_params(overrides={"mass.m_t": 21.5}).mass.m_t == 21.5
 
 
 def test_parameter_table_lists_every_key():

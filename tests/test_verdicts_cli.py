@@ -209,3 +209,46 @@ def test_a_campaign_with_a_cell_outside_its_band_exits_1_and_names_it(tmp_path, 
     assert lines[-1].startswith("campaign FAIL: 2/2 runs passed, 1 of 2 paper figures inside their bands")
     assert "table1-1/pt" in lines[-1]
     assert doc["verdict"]["conformance"]["inside"] == 1 and doc["verdict"]["outcome"] == "fail"
+
+
+# -- every knob is a declared setting ----------------------------------------------------------
+
+def test_a_stray_pcds_variable_warns_is_recorded_and_changes_nothing(tmp_path, capsys, monkeypatch):
+    """PCDS_DUT_CONTROL_PUMP_KP=0 once zeroed the reference PID's gain without a trace; now it is no setting."""
+    from dut_adapters.reference.nominal import load_nominal_params
+
+    before = load_nominal_params().values["control.pump.kp"]
+    monkeypatch.setenv("PCDS_DUT_CONTROL_PUMP_KP", "0")
+    monkeypatch.setenv("PCDS_PLANT_MASS_M_T", "21.5")
+    assert load_nominal_params().values["control.pump.kp"] == before > 0  # the firmware's loader ignores it
+    rc = main(["run", "--condition", "table1-1", "--duration-s", "1.5", "--out", str(tmp_path), "-q", *PATIENT])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert ("hil: warning: undeclared environment variable(s) PCDS_DUT_CONTROL_PUMP_KP=0, PCDS_PLANT_MASS_M_T=21.5: "
+            "not settings of this harness, they change nothing") in err
+    run = _only_run(tmp_path)
+    r = _result(run)
+    assert r["undeclared_environment"] == {"PCDS_DUT_CONTROL_PUMP_KP": "0", "PCDS_PLANT_MASS_M_T": "21.5"}
+    assert any("PCDS_DUT_CONTROL_PUMP_KP=0" in n for n in r["notes"])
+    # the plant ran with the declared mass, and the run's spec holds every knob that was set: none
+    emu = json.loads((run / "emulator.json").read_text())
+    assert emu["plant_params"]["mass.m_t"] == 25.0
+    spec = json.loads((run / "run_spec.json").read_text())
+    assert spec["settings"].get("plant_set", {}) == {} and spec["reference"].get("nominal_set", {}) == {}
+
+
+def test_plant_and_nominal_overrides_are_declared_settings_that_rerun_repeats(tmp_path, capsys):
+    rc = main(["run", "--condition", "table1-1", "--duration-s", "1.5", "--out", str(tmp_path / "a"), "-q", *PATIENT,
+               "--plant-set", "mass.m_t=21.5", "--nominal-set", "control.pump.kp=0.0015"])
+    assert rc == 0, capsys.readouterr().err
+    run = _only_run(tmp_path / "a")
+    spec = json.loads((run / "run_spec.json").read_text())
+    assert spec["settings"]["plant_set"] == {"mass.m_t": 21.5}
+    assert spec["reference"]["nominal_set"] == {"control.pump.kp": 0.0015}
+    rc = main(["rerun", str(run), "--out", str(tmp_path / "b"), "-q"])
+    assert rc == 0, capsys.readouterr().err
+    again = _only_run(tmp_path / "b")
+    assert json.loads((again / "run_spec.json").read_text())["settings"]["plant_set"] == {"mass.m_t": 21.5}
+    assert json.loads((again / "run_spec.json").read_text())["reference"]["nominal_set"] == {"control.pump.kp": 0.0015}
+    assert _result(again)["force_error"] == _result(run)["force_error"]  # lockstep: the same run again
+    assert json.loads((again / "emulator.json").read_text())["plant_params"]["mass.m_t"] == 21.5

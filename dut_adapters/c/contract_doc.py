@@ -95,7 +95,7 @@ def scales() -> str:
     from dut_adapters.reference.nominal import load_nominal_params
     from hil_shared.protocol.codec import Protocol
 
-    v = load_nominal_params(environ={}).values
+    v = load_nominal_params().values
     proto = Protocol()
 
     def sig(message: str, name: str):

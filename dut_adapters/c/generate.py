@@ -234,7 +234,7 @@ def reference_header(nominal: str | Path | None = None, overrides: Mapping[str, 
     from dut_adapters.reference.options import ReferenceOptions
     from hil_shared import settings
 
-    params = load_nominal_params(nominal, dict(overrides) if overrides else None, environ={})
+    params = load_nominal_params(nominal, dict(overrides) if overrides else None)
     units = {k.name: k.unit for k in KEYS}
     macros: dict[str, str] = {}
     for key in params.values:

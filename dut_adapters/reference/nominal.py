@@ -109,7 +109,7 @@ KEYS = (
     Key("control.u_max_V", 10.0, "V", "command saturation", min=_POS, max=10.0),
 )
 
-SCHEMA = Schema("reference DUT nominal parameters", KEYS, env_prefix="PCDS_DUT_")
+SCHEMA = Schema("reference DUT nominal parameters", KEYS)
 
 
 @dataclass(frozen=True)
@@ -166,17 +166,16 @@ class NominalParams:
 
 
 def load_nominal_params(path: str | os.PathLike | None = None,
-                        overrides: Mapping[str, Any] | None = None,
-                        environ: Mapping[str, str] | None = None) -> NominalParams:
+                        overrides: Mapping[str, Any] | None = None) -> NominalParams:
     """Load and validate the DUT's nominal parameters.
 
     ``path`` defaults to the bundled ``nominal_params.toml``; ``overrides`` (flat
-    dotted names) win over the file; environment variables ``PCDS_DUT_<KEY>``
-    (dots as underscores, upper case) sit in between.  Raises ConfigError on an
+    dotted names: the ``nominal_set`` setting) win over the file; the environment changes
+    nothing.  Raises ConfigError on an
     unknown key, a wrong unit, a bad value, or an inconsistent set (A2 >= A1).
     """
     p = DEFAULT_PATH if path is None else Path(path)
-    values = SCHEMA.load(p, overrides, environ)
+    values = SCHEMA.load(p, overrides)
     if values["cylinder.A2"] >= values["cylinder.A1"]:
         raise ConfigError(f"{p}: cylinder.A2 ({values['cylinder.A2']:g}) must be smaller than cylinder.A1")
     if values["op.p1"] >= values["supply.p_s"] or values["op.p2"] >= values["supply.p_s"]:

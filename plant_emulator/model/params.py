@@ -9,7 +9,8 @@ TOML sub-tables become dotted names such as ``pump.D_p``).
 
 :func:`load_plant_params` layers, lowest first: the shipped file (which must
 define every key), an optional user file (may define only some keys),
-environment variables ``PCDS_PLANT_<TABLE>_<KEY>``, explicit ``overrides``.
+explicit ``overrides`` (the run's ``plant_set`` setting).  The environment changes
+nothing (issue 19: every knob is a declared setting, recorded in ``run_spec.json``).
 Cross-checks between keys (A2 < A1, relief above tank, ...) follow; any error
 is a :class:`~hil_shared.errors.ConfigError` naming file, key and what is allowed.
 
@@ -46,7 +47,6 @@ def _k(name: str, unit: str, lo: float | None, hi: float | None, desc: str, typ:
 
 PLANT_SCHEMA = Schema(
     name="plant parameters",
-    env_prefix="PCDS_PLANT_",
     keys=(
         # fluid
         _k("fluid.beta_e", "Pa", 1e8, 3e9, "effective bulk modulus of oil + hoses (eqs. 21-22 beta_e)"),
@@ -289,9 +289,8 @@ def _split_bands(raw: Mapping[str, Any], where: str) -> tuple[dict[str, Any], di
 def load_plant_params(
     path: str | os.PathLike | None = None,
     overrides: Mapping[str, Any] | None = None,
-    environ: Mapping[str, str] | None = None,
 ) -> PlantParams:
-    """Load plant parameters: shipped defaults, then ``path``, environment, ``overrides``.
+    """Load plant parameters: shipped defaults, then ``path``, then ``overrides``.
 
     ``path=None`` uses only the shipped ``default_params.toml``.  A user file may
     set any subset of keys.  Raises ConfigError (naming file, key, allowed range)
@@ -310,9 +309,6 @@ def load_plant_params(
         bands.update(user_bands)
         sources.update({k: (v.get("source", "") if isinstance(v, Mapping) else f"set in {path}") for k, v in raw.items()})
         where = str(path)
-    env = PLANT_SCHEMA.from_env(environ)
-    values.update(env)
-    sources.update({k: "environment" for k in env})
     if overrides:
         values.update(PLANT_SCHEMA.validate(overrides, "overrides", partial=True))
         sources.update({k: "override" for k in overrides})
