@@ -175,6 +175,8 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
                 "plant_params": prep.params.as_dict(), "bus": prep.bus.describe(),
                 "clock": "wall times: time.perf_counter_ns() - t0 (t0 = bus opened); time base: simulated "
                          "in lockstep, that run clock in realtime", "versions": versions(),
+                # the run's start as a date (CAN log headers): the wall clock when the recording began
+                "start_unix_s": time.time(),
             }, plant.TRUTH_NAMES[1:], batch_seconds=REALTIME_BATCH_S if s.mode == "realtime" else 0.05,
                 frame_signals="dbc", max_backlog=None if s.mode == "realtime" else 2000)
             rec_info = {"path": rundir.RECORDING}

@@ -12,7 +12,7 @@ import hil
 from hil_shared.conditions import get_condition
 from hil.cli import main
 from hil_shared.recording import read_recording
-from hil_shared.recording.canlog import FORMATS, dut_commands, frames_of
+from hil_shared.recording.canlog import FORMATS, dut_commands, frames_of, start_of
 
 COND = get_condition("table1-1").with_overrides(id="short", duration_s=1.2, settle_s=0.5, ramp_s=0.2)
 
@@ -29,7 +29,9 @@ def test_export_writes_a_log_python_can_reads_back_frame_for_frame(pid_run, tmp_
     out = tmp_path / f"frames{FORMATS[fmt][0]}"
     assert main(["export", pid_run.run_dir, "--log-file", str(out)]) == 0
     assert f"frames written to {out}" in capsys.readouterr().out
-    want = list(frames_of(read_recording(f"{pid_run.run_dir}/recording.mcap")))
+    rec = read_recording(f"{pid_run.run_dir}/recording.mcap")
+    # timestamps are the run's start date plus the time base; python-can's ASC reader gives them relative
+    want = list(frames_of(rec, start_s=0.0 if fmt == "asc" else start_of(rec)))
     got = list(can.LogReader(str(out)))
     assert len(got) == len(want) > 3 * 1200
     for w, g in zip(want, got):
@@ -88,3 +90,64 @@ def test_rerun_runs_a_new_dut_against_the_recorded_spec(pid_run, tmp_path, capsy
     same = main(["rerun", pid_run.run_dir, "--out", str(tmp_path), "-q", "--json"])
     again = json.loads(capsys.readouterr().out.split("\nrun directory:")[0])
     assert same == 0 and again["force_error"] == pid_run.to_json()["force_error"]  # lockstep: deterministic
+
+
+@pytest.fixture(scope="module")
+def second_pid_run(tmp_path_factory):
+    """The same lockstep run once more (same condition, DUT and seed)."""
+    res = hil.run(COND, dut="pid", out=str(tmp_path_factory.mktemp("runs_again")))
+    assert res.outcome == "pass", res.reason
+    return res
+
+
+@pytest.mark.parametrize("fmt", ["asc", "blf"])
+def test_two_identical_lockstep_runs_export_byte_identical_logs(pid_run, second_pid_run, tmp_path, fmt):
+    """Frame times come from simulated time (step + a fixed offset per message), not from the wall clock."""
+    logs = []
+    for k, run in enumerate((pid_run, second_pid_run)):
+        out = tmp_path / f"run{k}.{fmt}"
+        assert main(["export", run.run_dir, "--log-file", str(out), "--frames", "stepped",
+                     "--start-date", "2026-12-20T10:00:00Z"]) == 0
+        logs.append(out.read_bytes())
+    assert len(logs[0]) > 1000
+    assert logs[0] == logs[1]
+
+
+def test_lockstep_log_times_are_step_plus_a_fixed_offset_per_message(pid_run, tmp_path):
+    from hil_shared.protocol.codec import default_protocol
+
+    out = tmp_path / "stepped.asc"
+    assert main(["export", pid_run.run_dir, "--log-file", str(out), "--frames", "stepped"]) == 0
+    got = list(can.LogReader(str(out)))
+    analog = default_protocol().frame_id("PlantAnalog")
+    t = np.array([m.timestamp for m in got if m.arbitration_id == analog])
+    assert len(t) == 1200
+    np.testing.assert_allclose(np.diff(t), 1e-3, atol=1e-6)  # was min 0.027 / max 1.978 ms on wall time
+    by_id = {}
+    for m in got:
+        by_id.setdefault(m.arbitration_id, []).append(round(m.timestamp * 1e6) % 1000)
+    offsets = {aid: set(v) for aid, v in by_id.items()}
+    assert all(len(v) == 1 for v in offsets.values()), offsets  # one offset per message, every step
+    assert len({next(iter(v)) for v in offsets.values()}) == len(offsets)  # and a different one each
+
+
+def test_log_header_carries_the_run_start_date_not_1970(pid_run, tmp_path):
+    from datetime import datetime, timezone
+
+    out = tmp_path / "frames.asc"
+    assert main(["export", pid_run.run_dir, "--log-file", str(out)]) == 0
+    head = out.read_text().splitlines()[:4]
+    start = read_recording(f"{pid_run.run_dir}/recording.mcap").metadata["start_unix_s"]
+    year = datetime.fromtimestamp(start, tz=timezone.utc).strftime("%a %b %d %H:%M:%S")
+    assert head[0].startswith(f"date {year}") and head[3].startswith(f"Begin Triggerblock {year}"), head
+    assert "1970" not in "".join(head)
+    blf = tmp_path / "frames.blf"
+    assert main(["export", pid_run.run_dir, "--log-file", str(blf)]) == 0
+    with can.BLFReader(str(blf)) as r:
+        assert r.start_timestamp == pytest.approx(start, abs=1e-3)
+
+
+def test_export_refuses_a_start_date_it_cannot_read(pid_run, tmp_path, capsys):
+    assert main(["export", pid_run.run_dir, "--log-file", str(tmp_path / "x.asc"),
+                 "--start-date", "yesterday"]) == 2
+    assert "start date 'yesterday'" in capsys.readouterr().err

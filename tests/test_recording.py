@@ -109,19 +109,26 @@ def test_metadata_record_and_schemas_for_other_tools(tmp_path):
 
     from mcap.reader import make_reader
 
+    from hil_shared.protocol.codec import default_protocol
+
     path = tmp_path / "recording.mcap"
     _write_all(path, n=60)
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
         topics = {c.topic: c for c in summary.channels.values()}
-        assert set(topics) == set(TOPICS)
-        per_step = {"/plant/truth", "/plant/sensors", "/plant/setpoint", "/plant/command", "/timing/tick"}
+        decoded = {f"/can/{name}" for name in default_protocol().names}  # one per DBC message
+        assert set(topics) == set(TOPICS) | decoded
+        per_step = {"/plant/truth", "/plant/sensors", "/plant/setpoint", "/plant/command", "/timing/tick",
+                    "/plant/error"}
         for topic, ch in topics.items():
             schema = summary.schemas[ch.schema_id]
             if topic in per_step:  # fixed ROS 1 layouts: "type name" lines, a comment line per field
                 assert (ch.message_encoding, schema.encoding) == ("ros1", "ros1msg"), topic
                 assert schema.name.startswith("hil/")
+            elif topic in decoded:
+                assert (ch.message_encoding, schema.encoding) == ("ros1", "ros1msg"), topic
+                assert schema.name == "pcds/" + topic.rsplit("/", 1)[1]
             else:
                 assert (ch.message_encoding, schema.encoding) == ("json", "jsonschema"), topic
                 assert json.loads(schema.data)["title"] == schema.name
@@ -297,7 +304,7 @@ def test_frame_signals_from_the_dbc_are_decoded_by_the_writer(tmp_path):
 # A real lockstep run, read with the plain ``mcap`` package: one time base, compressed chunks,
 # one message per step on the per-step topics.
 
-PER_STEP = ("/plant/truth", "/plant/sensors", "/plant/setpoint", "/plant/command", "/timing/tick")
+PER_STEP = ("/plant/truth", "/plant/sensors", "/plant/setpoint", "/plant/command", "/timing/tick", "/plant/error")
 PERIOD_NS = 1_000_000
 
 
@@ -345,7 +352,7 @@ def test_lockstep_run_every_topic_on_simulated_time(lockstep_run):
                 if step >= 0:
                     assert step * PERIOD_NS <= t < (step + 1) * PERIOD_NS, (t, step)
                 else:
-                    assert t == 0  # start-up handshake, before step 0
+                    assert 0 <= t < PERIOD_NS  # start-up handshake, before step 0: the message offsets only
                 assert wall > 0
         elif topic == "/events":
             ev = json.loads(data)
@@ -464,3 +471,67 @@ def test_close_reports_its_duration_and_the_writer_takes_its_priority_back(tmp_p
         assert st["writer_priority_at_close"].startswith(("restored", "kept"))
     assert st["close"]["timed_out"] is False and st["close"]["close_s"] > 0
     assert st["writer_cpu_s"] > 0
+
+
+def test_lockstep_run_has_a_decoded_channel_per_dbc_message_matching_the_applied_commands(lockstep_run):
+    """Read with the mcap project's own ROS 1 decoder: /can/DutCommand.DriveCmd is what the plant applied."""
+    import cantools
+    from mcap.reader import make_reader
+    from mcap_ros1.decoder import DecoderFactory
+
+    from hil_shared.protocol.codec import DEFAULT_DBC
+
+    db = cantools.database.load_file(str(DEFAULT_DBC))
+    decoded: dict[str, list] = {}
+    command_V: dict[int, float] = {}
+    with open(lockstep_run / "recording.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        topics = {ch.topic for ch in reader.get_summary().channels.values()}
+        assert {f"/can/{m.name}" for m in db.messages} <= topics
+        assert "/can/frames" in topics  # the raw frames stay beside them
+        for _, channel, message, ros in reader.iter_decoded_messages(topics=["/can/DutCommand", "/plant/command"]):
+            if channel.topic == "/plant/command":
+                command_V[ros.step] = ros.drive_V
+            else:
+                decoded.setdefault(channel.topic, []).append((message.log_time, ros))
+    cmds = decoded["/can/DutCommand"]
+    assert len(cmds) == 2000
+    for log_ns, ros in cmds:
+        assert ros.step * PERIOD_NS <= log_ns < (ros.step + 1) * PERIOD_NS
+        assert ros.DriveCmd * 1e-3 == pytest.approx(command_V[ros.step], abs=1e-9), ros.step
+    assert len({round(r.DriveCmd) for _, r in cmds}) > 50  # the commands move: not a constant compared to itself
+    rec = read_recording(lockstep_run / "recording.mcap")
+    assert set(rec.decoded) == {m.name for m in db.messages}
+    assert rec.decoded["PlantAnalog"].n_rows == 2000
+    np.testing.assert_array_equal(rec.decoded["DutCommand"]["Valve1Cmd"] * 1e-3, rec.command["valve1_V"])
+
+
+def test_shipped_foxglove_layout_parses_and_plots_only_fields_of_a_real_recording(lockstep_run):
+    import json
+
+    from mcap.reader import make_reader
+
+    from hil_shared.recording import foxglove
+    from hil_shared.recording.topics import parse_ros1_schema
+
+    shipped = json.loads(foxglove.LAYOUT_FILE.read_text())
+    assert shipped == foxglove.layout()  # the file is the generator's output (python -m hil_shared.recording.foxglove)
+    assert set(shipped["configById"]) >= set(foxglove.PLOTS) | set(foxglove.RAW)
+
+    def panels(node):
+        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
+
+    assert sorted(panels(shipped["layout"])) == sorted(shipped["configById"])  # every panel placed once
+    with open(lockstep_run / "recording.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    fields = {}
+    for ch in summary.channels.values():
+        schema = summary.schemas[ch.schema_id]
+        fields[ch.topic] = set(parse_ros1_schema(schema.data.decode()).names) if schema.encoding == "ros1msg" else None
+    counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+    for path in foxglove.plotted_paths():
+        topic, field = path.split(".")
+        assert field in fields[topic], path
+        assert counts[topic] >= 2000, path  # one message per sample: a line, not a point
+    for topic in foxglove.RAW.values():
+        assert topic in fields

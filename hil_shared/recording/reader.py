@@ -90,6 +90,9 @@ class Recording:
     truncation: str | None = None
     message_counts: dict[str, int] = field(default_factory=dict)
     recorder_stats: dict | None = None
+    #: ``{message name: Table}`` of the DBC-decoded channels (``/can/<Message>``): ``step``, one column per
+    #: signal in physical units, ``log_ns``; only the intact frames (empty for files before these channels)
+    decoded: dict[str, Table] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -333,4 +336,21 @@ def read_recording(path: str | os.PathLike) -> Recording:
         truncation=truncation,
         message_counts={t: len(topics[t].data) if t in topics else 0 for t in TOPICS},
         recorder_stats=summary_msg.get("recorder") if summary_msg else None,
+        decoded=_decoded_tables(topics),
     )
+
+
+def _decoded_tables(topics: dict[str, _Channel]) -> dict[str, Table]:
+    """The DBC-decoded channels as tables, by message name."""
+    from hil_shared.recording.dbc_topics import TOPIC_PREFIX
+
+    out = {}
+    for topic, ch in topics.items():
+        if topic.startswith(TOPIC_PREFIX) and topic != TOPIC_FRAMES and ch.encoding == "ros1":
+            rows = _fixed_rows(ch)
+            if rows is None:
+                continue
+            cols = {n: rows[n].astype(np.int64 if n == "step" else np.float64) for n in rows.dtype.names}
+            cols["log_ns"] = np.asarray(ch.log_ns, dtype=np.int64)
+            out[topic[len(TOPIC_PREFIX):]] = Table(cols)
+    return out

@@ -40,6 +40,8 @@ TOPIC_SETPOINT = "/plant/setpoint"
 TOPIC_COMMAND = "/plant/command"
 TOPIC_TICK = "/timing/tick"
 TOPIC_EVENTS = "/events"
+#: derived by the writer from truth and set-point rows of the same steps (Foxglove plots no difference of topics)
+TOPIC_ERROR = "/plant/error"
 
 #: every topic the recorder writes, in the order it registers them
 TOPICS = (
@@ -50,6 +52,7 @@ TOPICS = (
     TOPIC_SETPOINT,
     TOPIC_COMMAND,
     TOPIC_TICK,
+    TOPIC_ERROR,
     TOPIC_EVENTS,
     TOPIC_SUMMARY,
 )
@@ -98,6 +101,7 @@ _TOPIC_TEXT = {
     TOPIC_SETPOINT: ("hil/PlantSetpoint", "Condition set-points of one step."),
     TOPIC_COMMAND: ("hil/PlantCommand", "DUT commands as the plant applied them in one step."),
     TOPIC_TICK: ("hil/Tick", "Timing of one emulator tick."),
+    TOPIC_ERROR: ("hil/ForceError", "Force error of one step: reference minus true force."),
 }
 
 # ros1msg type -> numpy little-endian type
@@ -122,9 +126,11 @@ def unit_of(name: str) -> str:
 class Layout:
     """One fixed-layout per-step topic: its fields (ros1 type, name, description) and numpy dtype."""
 
-    def __init__(self, topic: str, fields: Sequence[tuple[str, str, str]]) -> None:
+    def __init__(self, topic: str, fields: Sequence[tuple[str, str, str]], schema_name: str | None = None,
+                 description: str | None = None, per: str = "control step") -> None:
         self.topic = topic
-        self.schema_name, self.description = _TOPIC_TEXT[topic]
+        self.schema_name, self.description = (schema_name, description) if schema_name else _TOPIC_TEXT[topic]
+        self.per = per
         self.fields = tuple(fields)
         self.dtype = np.dtype([(name, _ROS1[typ]) for typ, name, _ in self.fields])  # packed: no padding
         self.names = tuple(name for _, name, _ in self.fields)
@@ -132,7 +138,7 @@ class Layout:
     def schema_text(self) -> str:
         """The ``ros1msg`` schema stored in the file: one comment line with the meaning and unit per field."""
         lines = [f"# {self.schema_name}: {self.description}",
-                 "# One message per control step; the MCAP log_time is the step's time on the recording's",
+                 f"# One message per {self.per}; the MCAP log_time is its time on the recording's",
                  "# time base (simulated time in lockstep, the run clock in realtime)."]
         for typ, name, desc in self.fields:
             lines.append(f"# {name}: {desc}")
@@ -153,6 +159,8 @@ def step_layouts(truth_names: Sequence[str]) -> dict[str, Layout]:
         for n in STEP_NAMES[topic]:
             fields.append(("int32" if n == "answered_step" else "float64", n, _DESCRIPTIONS[n]))
         out[topic] = Layout(topic, _STEP_FIELDS + tuple(fields))
+    out[TOPIC_ERROR] = Layout(TOPIC_ERROR, _STEP_FIELDS + (
+        ("float64", "force_error_N", "force reference F_ref minus true force F of the step, N"),))
     out[TOPIC_TICK] = Layout(TOPIC_TICK, (
         ("uint32", "step", "emulator step number"),
         ("int64", "planned_ns", "planned start of the tick, ns on the time base"),

@@ -8,9 +8,12 @@ plant_emulator.recording.writer import main; main()" SPOOL NICE``.  Per shipped 
 2. writes one message per step on ``/plant/truth``, ``/plant/sensors``,
    ``/plant/setpoint``, ``/plant/command`` (fixed ROS 1 layouts, built for the
    whole block with numpy, :mod:`hil_shared.recording.mcap_file`);
-3. places the block's frames and events on the time base, decodes frame payloads
-   with the DBC (``frame_signals="dbc"``), and writes frames in JSON column
-   batches of at most ``batch_seconds``, events one message each;
+3. places the block's frames and events on the time base (in lockstep each frame
+   at its step's time plus its message's fixed offset,
+   :class:`~plant_emulator.recording.timebase.FrameSlots`), writes the raw frames
+   in JSON column batches of at most ``batch_seconds``, every intact frame once
+   more, decoded with the DBC, on its message's own channel (``/can/DutCommand``,
+   ..., :mod:`hil_shared.recording.dbc_topics`), and events one message each;
 4. closes the chunk (zstd) and flushes the file when ``chunk_seconds`` of data or
    of wall time have passed since the last flush.
 
@@ -39,9 +42,10 @@ import numpy as np
 from hil_shared.recording.mcap_file import McapFile
 from plant_emulator.recording.recorder import FRAME_INTS, TICK_INTS
 from plant_emulator.recording.spool import read_records
-from plant_emulator.recording.timebase import TimeBase
+from plant_emulator.recording.timebase import FrameSlots, TimeBase
+from hil_shared.recording.dbc_topics import decoded_messages, load_dbc, step_order
 from hil_shared.recording.topics import (DBC_ATTACHMENT, METADATA_RECORD_NAME, default_dbc_path, SCHEMA_VERSION, STEP_NAMES, STEP_TOPICS, TOPIC_COMMAND,
-                                  TOPIC_EVENTS, TOPIC_FRAMES, TOPIC_METADATA, TOPIC_SUMMARY, TOPIC_TICK,
+                                  TOPIC_ERROR, TOPIC_EVENTS, TOPIC_FRAMES, TOPIC_SETPOINT, TOPIC_METADATA, TOPIC_SUMMARY, TOPIC_TICK,
                                   TOPIC_TRUTH, TOPICS, dumps, json_schemas, step_layouts)
 
 _POLL_S = 0.005  # poll period on the spool when caught up
@@ -65,6 +69,7 @@ class RecordingWriter:
         self.mcap = McapFile(self.file)
         self.mcap.start(profile="", library=f"pcds-hil recording v{SCHEMA_VERSION}")
         self.layouts = step_layouts(self.truth_names)
+        self.i_force = 2 + self.truth_names.index("force_N") if "force_N" in self.truth_names else None
         self.channels: dict[str, int] = {}
         json_topics = json_schemas()
         for topic in TOPICS:
@@ -95,7 +100,20 @@ class RecordingWriter:
         self.blocks = 0
         self.last_flush_wall = time.monotonic()
         self.mcap.add_message(self.channels[TOPIC_METADATA], 0, 0, init["metadata_json"])
-        self._flush()
+        self._flush()  # the file is readable from here on; the DBC's channels follow (cantools takes a moment)
+        self._register_decoded(period_ns, init["time_base"])
+
+    def _register_decoded(self, period_ns: int, time_base: str) -> None:
+        """One channel per DBC message for its intact frames, decoded; the step slots of the messages."""
+        db = load_dbc(default_dbc_path())
+        self.slots = FrameSlots(step_order(db), period_ns)
+        self.decoded = decoded_messages(db)
+        self.decoded_channels: dict[int, int] = {}
+        for fid, dm in self.decoded.items():
+            sid = self.mcap.register_schema(dm.layout.schema_name, "ros1msg", dm.layout.schema_text().encode())
+            self.decoded_channels[fid] = self.mcap.register_channel(
+                dm.layout.topic, "ros1", sid, {"schema_version": str(SCHEMA_VERSION), "time_base": time_base,
+                                               "frame_id": str(fid)})
 
     # -- one shipped block ------------------------------------------------------
     def block(self, b: dict) -> None:
@@ -103,10 +121,13 @@ class RecordingWriter:
         self.blocks += 1
         if b["tick"]:
             self._ticks(np.frombuffer(b["tick"], dtype=np.int64).reshape(-1, TICK_INTS))
+        rows = {}
         for topic in STEP_TOPICS:
             raw = b["step"].get(topic)
             if raw:
-                self._steps(topic, np.frombuffer(raw, dtype=np.float64).reshape(-1, self.ncols[topic]))
+                rows[topic] = np.frombuffer(raw, dtype=np.float64).reshape(-1, self.ncols[topic])
+                self._steps(topic, rows[topic])
+        self._force_error(rows.get(TOPIC_TRUTH), rows.get(TOPIC_SETPOINT))
         if b["frame"]:
             self._frames(np.frombuffer(b["frame"], dtype=np.int64).reshape(-1, FRAME_INTS), b["frame_data"],
                          b["frame_signals"], b["strings"])
@@ -138,16 +159,29 @@ class RecordingWriter:
             p.view(np.dtype([("step", "<u4"), ("v", "<f8", (rows.shape[1] - 1,))]))["v"] = rows[:, 1:]
         self._add(topic, self.timebase.step_log_ns(rows[:, 0], rows[:, 1]), p)
 
+    def _force_error(self, truth: np.ndarray | None, setpoint: np.ndarray | None) -> None:
+        """``/plant/error``: F_ref - F for the steps whose truth and set-point rows came in the same block."""
+        if truth is None or setpoint is None or self.i_force is None or len(truth) != len(setpoint) \
+                or not np.array_equal(truth[:, 0], setpoint[:, 0]):
+            return
+        p = np.empty(len(truth), dtype=self.layouts[TOPIC_ERROR].dtype)
+        p["step"] = truth[:, 0]
+        p["t_s"] = truth[:, 1]
+        p["force_error_N"] = setpoint[:, 2] - truth[:, self.i_force]
+        self._add(TOPIC_ERROR, self.timebase.step_log_ns(truth[:, 0], truth[:, 1]), p)
+
     def _add(self, topic: str, log_ns: np.ndarray, payload: np.ndarray) -> None:
         self.mcap.add_fixed(self.channels[topic], log_ns, payload)
         self.last_ns = max(self.last_ns, int(log_ns.max()))
 
     def _frames(self, ints: np.ndarray, data: bytes, sigs, strings: list) -> None:
-        log, step = self.timebase.wall_log_ns(ints[:, 0])
+        codes = np.asarray(strings + [None], dtype=object)  # code -1 (no name) -> None
+        names = codes[ints[:, 5]].tolist()
+        log, step = self.timebase.frame_log_ns(ints[:, 0], self.slots.slot(names), self.slots.slot_ns)
         ends = np.cumsum(ints[:, 7]).tolist()
         payloads = [data[a:b] for a, b in zip([0] + ends[:-1], ends)]
         aid, ext = ints[:, 2], ints[:, 3] != 0
-        codes = np.asarray(strings + [None], dtype=object)  # code -1 (no name) -> None
+        self._decoded(aid, ext, codes[ints[:, 6]] == "ok", ints[:, 7], payloads, log, step)
         f = self.frames
         f["t_ns"] += log.tolist()
         f["wall_ns"] += ints[:, 0].tolist()
@@ -157,12 +191,27 @@ class RecordingWriter:
         f["is_extended"] += ext.tolist()
         f["dlc"] += ints[:, 4].tolist()
         f["data_hex"] += [b.hex() for b in payloads]
-        f["name"] += codes[ints[:, 5]].tolist()
+        f["name"] += names
         if self.given_signals:
             signals = list(sigs) if sigs is not None else []
             f["signals"] += (signals + [None] * len(payloads))[:len(payloads)]
         f["status"] += codes[ints[:, 6]].tolist()
         self._emit_frames(final=False)
+
+    def _decoded(self, aid, ext, ok, length, payloads: list[bytes], log: np.ndarray, step: np.ndarray) -> None:
+        """Each intact frame of a DBC message on that message's channel, its signals decoded column-wise."""
+        usable = ok & ~ext
+        for fid in np.unique(aid[usable]).tolist():
+            dm = self.decoded.get(fid)
+            if dm is None:
+                continue
+            rows = np.flatnonzero(usable & (aid == fid) & (length == dm.length))
+            if not len(rows):
+                continue
+            p = dm.decode([payloads[i] for i in rows.tolist()])
+            p["step"] = step[rows]
+            self.mcap.add_fixed(self.decoded_channels[fid], log[rows], p)
+            self.last_ns = max(self.last_ns, int(log[rows].max()))
 
     def _emit_frames(self, final: bool) -> None:
         """Write every complete batch (<= batch_seconds of log time) of waiting frames; all if ``final``."""
@@ -170,6 +219,12 @@ class RecordingWriter:
         if not f["t_ns"]:
             return
         t = np.asarray(f["t_ns"], dtype=np.int64)
+        if np.any(t[1:] < t[:-1]):  # slots order a step's frames by message, not by arrival
+            order = np.argsort(t, kind="stable")
+            t = t[order]
+            idx = order.tolist()
+            for k, v in f.items():
+                f[k] = [v[i] for i in idx]
         group = (t - t[0]) // self.batch_ns
         bounds = [0] + (np.flatnonzero(np.diff(group)) + 1).tolist() + [len(t)]
         last = len(bounds) - 1 if final else len(bounds) - 2
@@ -209,6 +264,8 @@ class RecordingWriter:
         self._emit_frames(final=True)
         caller = caller or {}
         counts = {t: self.mcap.channel_counts.get(cid, 0) for t, cid in self.channels.items()}
+        counts.update({self.decoded[fid].layout.topic: self.mcap.channel_counts.get(cid, 0)
+                       for fid, cid in self.decoded_channels.items()})
         counts[TOPIC_SUMMARY] += 1
         ru = resource.getrusage(resource.RUSAGE_SELF)
         stats = {"messages": counts, "flushes": self.flushes + 1, "blocks": self.blocks,
