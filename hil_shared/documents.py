@@ -295,7 +295,7 @@ class Measurement:
     value: Any
     unit: str = ""
     limit: str | None = None  # e.g. "<= 300", None: recorded, not judged
-    outcome: str = "pass"  # pass | fail | skip (no value to judge)
+    outcome: str = "pass"  # pass | fail (a limited one without a finite value fails too) | skip (unlimited, no value)
     description: str = ""
 
 
@@ -374,6 +374,8 @@ class RunResult(Document):
     bus: dict[str, Any] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: variables of the harness's environment that look like settings and are none (PCDS_*): warned, never applied
+    undeclared_environment: dict[str, str] = field(default_factory=dict)
     versions: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
 

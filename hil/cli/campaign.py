@@ -16,9 +16,6 @@ import argparse
 from hil_shared import settings
 from hil_shared.errors import ConfigError
 
-#: ``hil campaign FILE -- ARGS``: ARGS are appended to every external firmware's command
-TRAILING_ARGS = True
-
 
 def configure(p: argparse.ArgumentParser) -> None:
     from hil.campaign.paper import CampaignSettings
@@ -55,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
 
         file_only = [s.name for s in settings.settings_of(FileCampaignSettings)
                      if hasattr(args, s.name) and s.name not in {x.name for x in settings.settings_of(CampaignSettings)}]
-        if file_only or args.trailing:
+        if file_only or args.firmware_args:
             raise ConfigError(f"hil campaign paper: {', '.join('--' + n.replace('_', '-') for n in file_only) or '--'}"
                               f" belong(s) to campaign files (hil campaign FILE.toml)")
         cs = settings.load(CampaignSettings, args=args, where="hil campaign")
@@ -68,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"hil campaign {args.campaign}: {', '.join(bad)} belong(s) to hil campaign paper; a "
                           f"campaign file states its own matrix, mode and limits (docs/campaigns.md)")
     cs = settings.load(FileCampaignSettings, args=args, where="hil campaign",
-                       overrides={"dut_args": list(args.trailing)} if args.trailing else None)
+                       overrides={"dut_args": list(args.firmware_args)} if args.firmware_args else None)
     if cs.plan:
         print(plan(args.campaign, cs))
         return 0
