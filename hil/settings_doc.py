@@ -14,6 +14,7 @@ def tables() -> str:
     from hil.campaign.executors import ExecutorSettings
     from hil.campaign.paper import CampaignSettings
     from hil.cli.diff import DiffSettings
+    from hil.cli.export import ExportSettings
     from hil.cli.report import ReportSettings
     from hil.history import TrendsSettings
     from hil.spec import DutChoice
@@ -35,6 +36,7 @@ def tables() -> str:
         ("History and trends (`hil trends`; `--history` also on `hil campaign`)", TrendsSettings, ""),
         ("Run and campaign diffs (`hil diff`)", DiffSettings, ""),
         ("Reports (`hil report`)", ReportSettings, ""),
+        ("CAN log export (`hil export RUN_DIR`; docs/recording.md)", ExportSettings, ""),
     ):
         parts.append(f"### {title}\n")
         if note:

@@ -6,8 +6,10 @@ Two runs (e.g. last night's firmware and tonight's on the same condition):
   whether B is worse than A beyond the band (:func:`is_worse`);
 * the outcome and each measurement's verdict, when they changed;
 * the settings and DUT command lines that differ (what was changed on purpose);
-* the first time the two true force traces differ by more than a tolerance (the
-  moment the runs part), and the largest difference;
+* for force, force error, both chamber pressures and all three commands: the first
+  time the two runs differ by more than that signal's tolerance, the largest
+  difference, and which signal parts first (a firmware change shows in the
+  commands a step or more before the force follows);
 * optionally a figure of both runs (:func:`diff_figure`) and one rerun file with
   both overlaid (:func:`reports.rerun_view.make_overlay_rrd`).
 
@@ -108,6 +110,21 @@ class MetricDelta:
 
 
 @dataclass
+class SignalParting:
+    """One signal of two runs compared: when (if ever) they part by more than ``tolerance``."""
+
+    name: str
+    unit: str
+    tolerance: float
+    parted_at_s: float | None
+    max_difference: float | None
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "unit": self.unit, "tolerance": self.tolerance, "parted_at_s": self.parted_at_s,
+                "max_difference": self.max_difference}
+
+
+@dataclass
 class RunDiff:
     """Two runs compared (A the reference, B the one judged)."""
 
@@ -125,6 +142,14 @@ class RunDiff:
     max_force_difference_N: float | None = None
     traces_compared: bool = False
     files: dict[str, str] = field(default_factory=dict)
+    #: every compared signal (reports.run_series.SIGNALS order), whether or not it parted
+    signals: list[SignalParting] = field(default_factory=list)
+
+    @property
+    def first_parted(self) -> SignalParting | None:
+        """The signal that parts first (ties: the one earlier in the loop, the commands before the force)."""
+        parted = [s for s in self.signals if s.parted_at_s is not None]
+        return min(parted, key=lambda s: s.parted_at_s) if parted else None
 
     @property
     def outcome_worse(self) -> bool:
@@ -140,7 +165,8 @@ class RunDiff:
 
     @property
     def empty(self) -> bool:
-        return (self.outcome_a == self.outcome_b and not self.changed_metrics and self.diverged_at_s is None)
+        return (self.outcome_a == self.outcome_b and not self.changed_metrics and self.diverged_at_s is None
+                and self.first_parted is None)
 
     def as_dict(self) -> dict:
         return {"format": "hil.run_diff/1", "run_a": self.run_a, "run_b": self.run_b,
@@ -149,6 +175,8 @@ class RunDiff:
                 "empty": self.empty, "worse": self.worse, "tolerance_N": self.tolerance_N,
                 "diverged_at_s": self.diverged_at_s, "max_force_difference_N": self.max_force_difference_N,
                 "settings_changed": [{"key": k, "a": a, "b": b} for k, a, b in self.settings_changed],
+                "signals": [p.as_dict() for p in self.signals],
+                "first_parted": self.first_parted.as_dict() if self.first_parted else None,
                 "metrics": [{"name": m.name, "unit": m.unit, "a": m.a, "b": m.b, "delta": m.delta,
                              "delta_pct": m.delta_pct, "verdict_a": m.verdict_a, "verdict_b": m.verdict_b,
                              "changed": m.changed, "worse": m.worse, "band": m.band} for m in self.metrics],
@@ -160,8 +188,8 @@ class RunDiff:
         if self.condition_a != self.condition_b:
             out.append(f"note: different conditions ({self.condition_a} vs {self.condition_b})")
         if self.empty:
-            out.append("no difference: same outcome, every measurement equal, force traces never part "
-                       f"by more than {self.tolerance_N:g} N")
+            out.append("no difference: same outcome, every measurement equal, no signal parts by more than its "
+                       "tolerance (force, error, pressures, commands)")
             return out
         out.append(f"outcome: {self.outcome_a} -> {self.outcome_b}"
                    + (f" ({self.reason_b})" if self.outcome_b != "pass" and self.reason_b else "")
@@ -173,6 +201,14 @@ class RunDiff:
                        f"largest difference {self.max_force_difference_N:.1f} N" if self.diverged_at_s is not None
                        else f"force traces stay within {self.tolerance_N:g} N (largest difference "
                             f"{self.max_force_difference_N:.3g} N)")
+        first = self.first_parted
+        if first is not None:
+            out.append(f"first to part: {first.name} at t = {first.parted_at_s:.3f} s (by more than "
+                       f"{first.tolerance:g} {first.unit})")
+        for p in self.signals:
+            when = f"parts at {p.parted_at_s:.3f} s" if p.parted_at_s is not None else "stays within"
+            out.append(f"  {p.name:<9} {when:<18} tolerance {p.tolerance:g} {p.unit}, largest difference "
+                       f"{_fmt(p.max_difference)} {p.unit}")
         w = max((len(m.name) for m in self.changed_metrics), default=10)
         for m in self.changed_metrics:
             pct = f" ({m.delta_pct:+.1f} %)" if m.delta_pct is not None else ""
@@ -212,8 +248,12 @@ def settings_diff(a: Any, b: Any) -> list[tuple[str, Any, Any]]:
 
 
 def diff_runs(run_a: str | os.PathLike, run_b: str | os.PathLike, *, tolerance_N: float = 50.0,
-              band_pct: float = 10.0, band_abs: float = 1.0) -> RunDiff:
-    """Compare two run directories (A the reference); reads their result.json and recordings."""
+              band_pct: float = 10.0, band_abs: float = 1.0, tolerance_Pa: float = 1e5,
+              tolerance_V: float = 0.05) -> RunDiff:
+    """Compare two run directories (A the reference); reads their result.json and recordings.
+
+    Each of :data:`reports.run_series.SIGNALS` is compared with the tolerance of its unit
+    (N, Pa, V); :attr:`RunDiff.first_parted` names the one that parts first."""
     from hil_shared.rundir import RunDir
     from reports.run_report import load_result
 
@@ -235,13 +275,18 @@ def diff_runs(run_a: str | os.PathLike, run_b: str | os.PathLike, *, tolerance_N
                 settings_changed=settings_diff(ra, rb), tolerance_N=tolerance_N)
     sa, sb = _series(RunDir(run_a)), _series(RunDir(run_b))
     if sa is not None and sb is not None:
-        import numpy as np
+        from reports.run_series import SIGNALS, first_parting
 
         d.traces_compared = True
-        d.diverged_at_s = sa.first_divergence(sb, tolerance_N)
-        _, ia, ib = np.intersect1d(np.round(sa.t_s, 9), np.round(sb.t_s, 9), return_indices=True)
-        diff = np.abs(sa.force_N[ia] - sb.force_N[ib])
-        d.max_force_difference_N = float(np.nanmax(diff)) if len(diff) else None
+        tolerance = {"N": tolerance_N, "Pa": tolerance_Pa, "V": tolerance_V}
+        for name, unit in SIGNALS.items():
+            xa, xb = sa.signal(name), sb.signal(name)
+            if xa is None or xb is None:
+                continue
+            at, largest = first_parting(*xa, *xb, tolerance[unit])
+            d.signals.append(SignalParting(name, unit, tolerance[unit], at, largest))
+            if name == "force_N":
+                d.diverged_at_s, d.max_force_difference_N = at, largest
     return d
 
 
@@ -258,51 +303,59 @@ def _series(rd):
         return None
 
 
+#: the panels of the diff figure: (signals drawn, y label, scale from SI to the label's unit)
+FIGURE_PANELS = ((("force_N",), "force (N)", 1.0), (("error_N",), "force error (N)", 1.0),
+                 (("p1_Pa",), "p1 (bar)", 1e-5), (("p2_Pa",), "p2 (bar)", 1e-5),
+                 (("drive_V",), "drive (V)", 1.0), (("valve1_V",), "valve 1 (V)", 1.0),
+                 (("valve2_V",), "valve 2 (V)", 1.0))
+
+
 def diff_figure(run_a: str | os.PathLike, run_b: str | os.PathLike, d: RunDiff, out_png: Path,
                 labels: tuple[str, str] = ("A", "B")) -> Path | None:
-    """Both runs' force and force error, and their force difference with the tolerance and the parting time."""
+    """Both runs overlaid: force (with F_ref), force error, p1, p2 and the three commands, each panel marked
+    where that signal parts; the first signal to part is named in the title."""
     from hil_shared.rundir import RunDir
     from reports.run_plots import pyplot, shade_window, thin
 
     sa, sb = _series(RunDir(run_a)), _series(RunDir(run_b))
     if sa is None or sb is None:
         return None
-    import numpy as np
-
     plt = pyplot()
-    fig, (ax_f, ax_e, ax_d) = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
-    for s, name, colour in ((sa, labels[0], "#757575"), (sb, labels[1], "#1565c0")):
-        k = thin(len(s.t_s))
-        ax_f.plot(s.t_s[k], s.force_N[k], color=colour, lw=1.0, label=f"F {name}")
-        ax_e.plot(s.t_s[k], s.error_N[k], color=colour, lw=1.0, label=f"F_ref - F {name}")
-    k = thin(len(sa.t_s))
-    ax_f.plot(sa.t_s[k], sa.force_ref_N[k], color="black", ls="--", lw=1.0, label="F_ref")
-    shade_window(ax_e, sa, label=True)
-    _, ia, ib = np.intersect1d(np.round(sa.t_s, 9), np.round(sb.t_s, 9), return_indices=True)
-    t = sa.t_s[ia]
-    diff = sb.force_N[ib] - sa.force_N[ia]
-    k = thin(len(t))
-    ax_d.plot(t[k], diff[k], color="#6a1b9a", lw=1.0, label=f"F {labels[1]} - F {labels[0]}")
-    for sign in (1, -1):
-        ax_d.axhline(sign * d.tolerance_N, color="#c62828", ls="--", lw=0.9,
-                     label=f"tolerance +-{d.tolerance_N:g} N" if sign > 0 else None)
-    if d.diverged_at_s is not None:
-        for ax in (ax_f, ax_e, ax_d):
-            ax.axvline(d.diverged_at_s, color="#c62828", lw=1.2)
-        ax_d.annotate(f"part at {d.diverged_at_s:.3f} s", (d.diverged_at_s, 1.0),
-                      xycoords=("data", "axes fraction"), xytext=(3, -3), textcoords="offset points",
-                      va="top", fontsize=8, color="#c62828")
-    ax_f.set_ylabel("force (N)")
-    ax_e.set_ylabel("force error (N)")
-    ax_d.set_ylabel("difference (N)")
-    ax_d.set_xlabel("time (s, simulated)")
-    for ax in (ax_f, ax_e, ax_d):
+    parted = {p.name: p for p in d.signals}
+    first = d.first_parted
+    fig, axes = plt.subplots(len(FIGURE_PANELS), 1, figsize=(11, 2.0 * len(FIGURE_PANELS) + 1.0), sharex=True)
+    for ax, (names, ylabel, scale) in zip(axes, FIGURE_PANELS):
+        for s, name, colour in ((sa, labels[0], "#757575"), (sb, labels[1], "#1565c0")):
+            for sig in names:
+                xy = s.signal(sig)
+                if xy is None:
+                    continue
+                k = thin(len(xy[0]))
+                ax.plot(xy[0][k], xy[1][k] * scale, color=colour, lw=1.0, label=f"{sig} {name}")
+        if names == ("force_N",):
+            k = thin(len(sa.t_s))
+            ax.plot(sa.t_s[k], sa.force_ref_N[k], color="black", ls="--", lw=1.0, label="F_ref")
+        if names == ("error_N",):
+            shade_window(ax, sa, label=True)
+        for sig in names:
+            p = parted.get(sig)
+            if p is None or p.parted_at_s is None:
+                continue
+            is_first = first is not None and p.name == first.name
+            ax.axvline(p.parted_at_s, color="#c62828", lw=1.6 if is_first else 0.9, ls="-" if is_first else ":")
+            ax.annotate(f"{'first to part' if is_first else 'parts'} at {p.parted_at_s:.3f} s "
+                        f"(> {p.tolerance:g} {p.unit})", (p.parted_at_s, 1.0), xycoords=("data", "axes fraction"),
+                        xytext=(3, -3), textcoords="offset points", va="top", fontsize=8, color="#c62828")
+        ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, frameon=False)
+    axes[-1].set_xlabel("time (s, simulated)")
     title = "no difference" if d.empty else f"outcome {d.outcome_a} -> {d.outcome_b}"
+    if first is not None:
+        title += f"; first to part: {first.name} at {first.parted_at_s:.3f} s"
     fig.suptitle(f"{d.condition_a}: {labels[0]} vs {labels[1]} -- {title}", x=0.01, ha="left", fontsize=11,
                  color="#c62828" if d.worse else "black")
-    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    fig.tight_layout(rect=(0, 0, 1, 0.98))
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=90)
     plt.close(fig)

@@ -60,14 +60,38 @@ class RunSeries:
         v = self.commands_V.get(name)
         return np.zeros(0, dtype=bool) if v is None else np.abs(v) >= COMMAND_LIMIT_V - 1e-9
 
+    def signal(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(t_s, values)`` of one of :data:`SIGNALS` (None when the recording lacks it)."""
+        if name in ("force_N", "error_N"):
+            return self.t_s, getattr(self, name)
+        if name in ("p1_Pa", "p2_Pa"):
+            v = getattr(self, name)
+            return None if v is None else (self.t_truth_s, v)
+        v = self.commands_V.get(name)
+        return None if v is None else (self.t_command_s, v)
+
     def first_divergence(self, other: "RunSeries", tolerance_N: float) -> float | None:
         """First time (s) the two runs' true forces differ by more than ``tolerance_N`` (None: never)."""
-        common, ia, ib = np.intersect1d(np.round(self.t_s, 9), np.round(other.t_s, 9), return_indices=True)
-        if not len(common):
-            return None
-        diff = np.abs(self.force_N[ia] - other.force_N[ib])
-        hit = np.flatnonzero(~(diff <= tolerance_N))  # NaN counts as diverged
-        return float(common[hit[0]]) if len(hit) else None
+        return first_parting(self.t_s, self.force_N, other.t_s, other.force_N, tolerance_N)[0]
+
+
+#: the signals two runs are compared on, in the order a change travels through the loop (the firmware's
+#: commands, the chamber pressures they move, the force, its error): name -> unit
+SIGNALS = {"drive_V": "V", "valve1_V": "V", "valve2_V": "V", "p1_Pa": "Pa", "p2_Pa": "Pa", "force_N": "N",
+           "error_N": "N"}
+
+
+def first_parting(t_a: np.ndarray, a: np.ndarray, t_b: np.ndarray, b: np.ndarray, tolerance: float
+                  ) -> tuple[float | None, float | None]:
+    """``(first time the two series differ by more than tolerance, largest difference)`` on their common
+    sample times; ``(None, largest)`` when they never part, ``(None, None)`` with no common time."""
+    common, ia, ib = np.intersect1d(np.round(t_a, 9), np.round(t_b, 9), return_indices=True)
+    if not len(common):
+        return None, None
+    diff = np.abs(a[ia] - b[ib])
+    hit = np.flatnonzero(~(diff <= tolerance))  # NaN counts as parted
+    largest = float(np.nanmax(diff)) if np.isfinite(diff).any() else None
+    return (float(common[hit[0]]) if len(hit) else None), largest
 
 
 def _param(params: dict, key: str) -> float | None:

@@ -159,6 +159,14 @@ def test_hil_diff_of_pid_and_a_gain_mutated_pid(runs, tmp_path, capsys):
     assert d["worse"] is True and d["empty"] is False
     assert d["diverged_at_s"] is not None and 0.0 < d["diverged_at_s"] < DURATION_S
     assert d["max_force_difference_N"] > 50.0
+    # every signal overlaid and compared; the gain change shows in a command before the force parts
+    parts = {p["name"]: p for p in d["signals"]}
+    assert set(parts) == {"force_N", "error_N", "p1_Pa", "p2_Pa", "drive_V", "valve1_V", "valve2_V"}
+    first = d["first_parted"]
+    assert first["name"] in ("drive_V", "valve1_V", "valve2_V"), first
+    assert first["parted_at_s"] == min(p["parted_at_s"] for p in parts.values() if p["parted_at_s"] is not None)
+    assert first["parted_at_s"] < parts["force_N"]["parted_at_s"] == d["diverged_at_s"]
+    assert f"first to part: {first['name']} at t = {first['parted_at_s']:.3f} s" in text
     m = {x["name"]: x for x in d["metrics"]}
     assert m["max_force_error_N"]["verdict_a"] == "pass" and m["max_force_error_N"]["verdict_b"] == "fail"
     assert m["max_force_error_N"]["delta"] == pytest.approx(m["max_force_error_N"]["b"] - m["max_force_error_N"]["a"])
@@ -179,6 +187,8 @@ def test_hil_diff_of_two_identical_runs_is_empty(runs, tmp_path, capsys):
     d = json.loads((out / "diff.json").read_text())
     assert d["empty"] is True and d["worse"] is False and d["diverged_at_s"] is None
     assert d["max_force_difference_N"] == 0.0
+    assert d["first_parted"] is None and len(d["signals"]) == 7
+    assert all(p["parted_at_s"] is None and p["max_difference"] == 0.0 for p in d["signals"])
     assert not (out / "overlay.rrd").exists()
 
 

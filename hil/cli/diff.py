@@ -1,7 +1,9 @@
 """``hil diff A B``: what changed between two runs, or between two campaigns.
 
-* two run directories: metric deltas, changed verdicts and settings, the first time
-  the force traces part by more than ``--tolerance-N``, a figure of both runs and one
+* two run directories: metric deltas, changed verdicts and settings, when force, force
+  error, p1, p2 and each command part by more than their tolerance (``--tolerance-N``,
+  ``--tolerance-Pa``, ``--tolerance-V``) and which signal parts first, a figure of both
+  runs with all seven overlaid, and one
   rerun file with both overlaid (``OUT/overlay.rrd``: ``/a/...`` and ``/b/...``, a
   blueprint that plots each signal of both runs together);
 * two campaign directories (or their ``paper_table.json``): every cell that got worse.
@@ -33,6 +35,10 @@ class DiffSettings:
     out: str = borrow(RunSettings, "out", scopes=H, default="hil-diff")
     tolerance_N: float = setting(50.0, "two runs' force traces part where they differ by more than this",
                                  unit="N", min=0.0, max=1e6, scopes=H)
+    tolerance_Pa: float = setting(1e5, "two runs' chamber pressures part where they differ by more than this",
+                                  unit="Pa", min=0.0, max=1e9, scopes=H)
+    tolerance_V: float = setting(0.05, "two runs' commands part where they differ by more than this",
+                                 unit="V", min=0.0, max=100.0, scopes=H)
     band_pct: float = borrow(TrendsSettings, "band_pct", scopes=H)
     band_abs: float = borrow(TrendsSettings, "band_abs", scopes=H)
     overlay: bool = setting(True, "two runs: write the overlaid rerun file (overlay.rrd)", type=bool, scopes=H)
@@ -60,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"diff output {out}: exists and is not a directory")
     if kind_a == "run":
-        d = rd.diff_runs(a, b, tolerance_N=ds.tolerance_N, band_pct=ds.band_pct, band_abs=ds.band_abs)
+        d = rd.diff_runs(a, b, tolerance_N=ds.tolerance_N, band_pct=ds.band_pct, band_abs=ds.band_abs,
+                         tolerance_Pa=ds.tolerance_Pa, tolerance_V=ds.tolerance_V)
         out.mkdir(parents=True, exist_ok=True)
         png = rd.diff_figure(a, b, d, out / "diff.png")
         if png is not None:
