@@ -15,6 +15,7 @@ def tables() -> str:
     from hil.campaign.paper import CampaignSettings
     from hil.campaign.runner import FileCampaignSettings
     from hil.cli.diff import DiffSettings
+    from hil.cli.export import ExportSettings
     from hil.cli.report import ReportSettings
     from hil.history import TrendsSettings
     from hil.spec import DutChoice
@@ -38,6 +39,7 @@ def tables() -> str:
         ("History and trends (`hil trends`; `--history` also on `hil campaign`)", TrendsSettings, ""),
         ("Run and campaign diffs (`hil diff`)", DiffSettings, ""),
         ("Reports (`hil report`)", ReportSettings, ""),
+        ("CAN log export (`hil export RUN_DIR`; docs/recording.md)", ExportSettings, ""),
     ):
         parts.append(f"### {title}\n")
         if note:
