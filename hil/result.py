@@ -58,14 +58,15 @@ def build(r: ResolvedRun, rd: RunDir, summary: EmulatorSummary | None, summary_p
         frames={"plant": frame_summary(emu.frames), "dut": frame_summary(rep_frames),
                 "plant_per_message": per_message(emu.frames), "dut_per_message": per_message(rep_frames)},
         pressure_min_Pa=emu.pressure_min_Pa, pressure_max_Pa=emu.pressure_max_Pa, actuators=emu.actuators,
-        faults=_faults(emu, r.faults),
+        faults=_faults(emu, r.faults), response=emu.response,
         emulator={"exit_code": sup.emulator_exit, "ok": emu.ok if summary is not None else None,
                   "error": emu.error, "problem": summary_problem, "events": emu.events},
         bus={"interface": r.bus.interface, "channel": r.bus.channel, "port": r.bus.port, "bitrate": r.bus.bitrate},
         settings={"run": settings.to_mapping(s), "dut": settings.to_mapping(r.dut),
                   "reference": settings.to_mapping(r.request.reference),
                   "limits": [lim.text() for lim in r.limits]},
-        notes=list(sup.notes), versions=versions(), files=rd.existing())
+        notes=list(sup.notes), undeclared_environment=dict(sup.undeclared_environment), versions=versions(),
+        files=rd.existing())
 
 
 def _faults(emu: EmulatorSummary, scheduled: list[dict]) -> dict:
@@ -92,10 +93,11 @@ def summary_table(res: RunResult) -> str:
     fp = res.frames.get("plant") or {}
     fd = res.frames.get("dut") or {}
     dut = res.dut
-    dut_name = dut.controller or " ".join(dut.argv or []) or dut.adapter
+    dut_cmd = dut.controller or " ".join(dut.argv or []) or dut.adapter
     rows = [
         ("condition", res.condition),
-        ("DUT", dut_name),
+        ("DUT", f"{dut.name or dut.label or '-'} {dut.firmware_version or ''}".strip()),
+        ("DUT command", dut_cmd),
         ("mode", res.mode),
         ("duration", f"{_fmt(res.duration_s, '{:.3f}')} s simulated"),
         ("steps done / answered", f"{_fmt(res.steps.done)} / {_fmt(res.steps.answered)}"),

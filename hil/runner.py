@@ -25,6 +25,7 @@ from typing import TextIO
 from hil_shared.documents import DocumentError, DutInfo, DutReport, EmulatorSummary, RunResult
 from hil_shared.errors import DutError, HilError
 from hil import result as result_mod
+from hil.environment import undeclared_environment, undeclared_note, warn_undeclared
 from hil.processes import EmulatorProcess, dut_adapter_for
 from hil.progress import Progress
 from hil.spec import ResolvedRun, RunRequest, resolve
@@ -94,6 +95,11 @@ def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO, guard: "_
     s = r.settings
     bar = Progress.to(progress, f"{r.condition.id} {r.dut.label()} {s.mode}")
     sup = Supervision()
+    stray = undeclared_environment()
+    if stray:
+        warn_undeclared(stray)
+        sup.notes.append(undeclared_note(stray))
+        sup.undeclared_environment = stray
     started_at = now_iso()
     t0 = time.monotonic()
     emu: EmulatorProcess | None = None
@@ -256,7 +262,8 @@ def _collect(r: ResolvedRun, rd: RunDir, custody: Custody, emu, adapter, sup: Su
     sup.dut_stderr_tail = tail(rd.dut_stderr)
     sup.emulator_stderr_tail = tail(rd.emulator_stderr)
     info = adapter.info() if adapter is not None else {"adapter": r.dut.dut_adapter}
-    dut = DutInfo(adapter=info.get("adapter"), label=r.dut.label(),
+    dut = DutInfo(adapter=info.get("adapter"), label=r.dut.label(), name=r.dut.label(),
+                  firmware_version=r.dut.firmware_version or (report.version if report is not None else None),
                   controller=None if (r.dut.dut_cmd or r.dut.external or r.dut.dut_lib) else (r.dut.controller
                                                                             or r.request.reference.controller),
                   argv=info.get("argv"), pid=info.get("pid"), exit_code=info.get("exit_code"),

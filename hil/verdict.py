@@ -22,9 +22,10 @@ the model diverged                                        error      model_diver
 the recording is not whole (not finished, missing, or     error      recording_incomplete
 changed after the writer wrote it)
 the DUT exited non-zero after a finished run              error      dut_exit_code
-any measurement outside its limit (a safe stop for a      fail       limits
-DUT fault or for steps the live DUT did not answer counts
-as ``safe_stop = 1``, ``dut_fault = 1``)
+any measurement outside its limit, or a limited           fail       limits
+measurement without a finite value (unset, NaN, inf);
+a safe stop for a DUT fault or for steps the live DUT
+did not answer counts as ``safe_stop = 1``, ``dut_fault = 1``
 otherwise                                                 pass       -
 ========================================================  =========  ===================
 
@@ -35,6 +36,7 @@ The measurements are recorded in every case where the emulator left figures.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
@@ -71,6 +73,8 @@ class Supervision:
     dut_stderr_tail: str = ""
     emulator_stderr_tail: str = ""
     notes: list[str] = field(default_factory=list)
+    #: PCDS_* variables in the harness's environment: no settings, recorded (hil.environment)
+    undeclared_environment: dict[str, str] = field(default_factory=dict)
 
 
 def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[str, Any]:
@@ -110,6 +114,12 @@ def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[s
             lost += sum(int(st.get(k) or 0) for k in ("lost", "corrupt", "bad_length")
                         if isinstance(st.get(k), int))
     v["frames_lost"] = lost
+    resp = summary.response or {}
+    step, freq, dist = resp.get("step") or {}, resp.get("frequency") or {}, resp.get("disturbance") or {}
+    for name in ("rise_time_s", "overshoot_pct", "settling_time_s", "steady_state_error_N"):
+        v[name] = step.get(name)
+    v["bandwidth_Hz"], v["phase_margin_deg"] = freq.get("bandwidth_Hz"), freq.get("phase_margin_deg")
+    v["disturbance_gain_max_N_per_mps"] = dist.get("max_N_per_mps")
     if summary.timing is not None and summary.mode == "realtime":
         v["missed_commands"] = summary.timing.missed_commands
         v["overruns"] = summary.timing.overruns
@@ -117,7 +127,13 @@ def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[s
 
 
 def judge(values: dict[str, Any], limits: Iterable[Limit]) -> list[Measurement]:
-    """Every measurement with its limit and verdict (``skip``: a limit but no value; no limit: recorded)."""
+    """Every measurement with its limit and verdict.
+
+    A limited measurement without a finite value (unset, NaN, infinite) is ``fail``:
+    a limit that could not be checked was not met (OpenHTF's
+    ``allow_unset_measurements=False``).  Without a limit a measurement is recorded:
+    ``pass`` with a value, ``skip`` without one.
+    """
     by_name = {lim.name: lim for lim in limits}
     out = []
     for name, (unit, desc) in MEASUREMENTS.items():
@@ -128,9 +144,20 @@ def judge(values: dict[str, Any], limits: Iterable[Limit]) -> list[Measurement]:
             out.append(Measurement(name, value, unit, None, outcome, desc))
             continue
         held = lim.holds(value)
-        outcome = "skip" if held is None else ("pass" if held else "fail")
+        outcome = "pass" if held else "fail"  # None (no finite value to check) fails too
         out.append(Measurement(name, value, unit, lim.bound(), outcome, desc))
     return out
+
+
+def unset_text(value: Any) -> str | None:
+    """Why ``value`` cannot be checked against a limit (``"no value"``, ``"not finite (nan)"``), or None."""
+    if value is None:
+        return "no value"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"not a number ({value!r})"
+    if not math.isfinite(value):
+        return f"not finite ({value})"
+    return None
 
 
 def _fmt(value: Any, unit: str) -> str:
@@ -201,7 +228,8 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
         return error("dut_exit_code", text)
     failed = [m for m in measurements if m.outcome == "fail"]
     if failed:
-        parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" for m in failed]
+        parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" if unset_text(m.value) is None
+                 else f"{m.name}: {unset_text(m.value)}, so its limit {m.limit} is not met" for m in failed]
         text = "; ".join(parts)
         if stop is not None:
             text += f"; safe stop: {stop.reason}: {stop.text}"
