@@ -72,4 +72,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from host import run_with_host  # benchmarks/ is sys.path[0] when a script there runs
+
+    sys.exit(run_with_host(main))

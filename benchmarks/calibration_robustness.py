@@ -199,4 +199,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from host import run_with_host  # benchmarks/ is sys.path[0] when a script there runs
+
+    sys.exit(run_with_host(main))

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -76,4 +77,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from host import run_with_host  # benchmarks/ is sys.path[0] when a script there runs
+
+    sys.exit(run_with_host(main))

@@ -71,6 +71,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.flooder:
         return flooder(args.duration, args.rate)
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from host import print_host
+
+    print_host("start")
 
     import hil
     from hil_shared.bus import BusConfig
@@ -103,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
           f"corrupt: {plant.get('corrupt')}  unknown_id: {plant.get('unknown_id')}  "
           f"extended_id: {plant.get('extended_id')}  kernel_rx_drops: {plant.get('kernel_rx_drops')}")
     print(f"run_outcome: {r['outcome']}  reason: {r['reason']}")
+    print_host("end")
     return 0 if r["outcome"] != "error" else 1
 
 

@@ -215,6 +215,10 @@ def main(argv=None) -> int:
         args.duration = 3.0
     if args.echo:
         return _echo_main()
+    sys.path.insert(0, str(HERE))
+    from host import print_host, print_limit_ratio
+
+    print_host("start")
 
     help_text = ""
     if importlib.util.find_spec("dut_adapters.reference.__main__") is not None:
@@ -268,7 +272,9 @@ def main(argv=None) -> int:
     print(f"bus_roundtrip_us: {rtt:.1f}   (median, two processes polling; load average {_load()})")
     print(f"plant_step_us: {step_us:.1f}   (median Plant.step + sensor_voltages in this process)")
     print(f"lockstep_limit: {limit:.1f}   (= {period_us:g} us / (bus_roundtrip_us + plant_step_us))")
+    print_host("end")
     print(f"lockstep_realtime_factor: {headline:.2f}  lockstep_limit_ratio: {headline / limit:.3f}")
+    print_limit_ratio("lockstep_realtime_factor", headline, limit)
     return 0
 
 

@@ -120,4 +120,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from host import run_with_host  # benchmarks/ is sys.path[0] when a script there runs
+
+    sys.exit(run_with_host(main))

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import resource
 import tempfile
 import time
@@ -138,4 +139,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from host import run_with_host  # benchmarks/ is sys.path[0] when a script there runs
+
+    sys.exit(run_with_host(main))

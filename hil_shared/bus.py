@@ -1,39 +1,35 @@
 """Bus factory: one configuration value picks the CAN backend.
 
-The default is python-can's ``udp_multicast`` interface on an IPv6
-*interface-local* multicast group (``ff11::/16`` with a random group id), so
-frames never leave the host, and a random port, so that parallel runs on one
-host never hear each other.  ``socketcan`` (``vcan0``, ``can0``) and any other
-python-can interface are one value away::
+The default is python-can's ``udp_multicast`` wire on an IPv6 *interface-local* multicast
+group (``ff11::/16`` with a random group id), so frames never leave the host, and a random
+port, so that parallel runs on one host never hear each other.  ``socketcan`` (``vcan0``,
+``can0``) and any other python-can interface are one value away::
 
     BusConfig(interface="socketcan", channel="vcan0")
     HIL_CAN_INTERFACE=socketcan HIL_CAN_CHANNEL=can0 hil run ...
 
-A :class:`BusEndpoint` wraps the python-can bus of one node (plant, DUT, test
-host).  It drops the node's own frames that ``udp_multicast`` delivers back,
-never raises out of :meth:`BusEndpoint.poll` for a datagram the backend cannot
-unpack (it counts it), and can be waited on with :meth:`wait_readable`.
-On ``udp_multicast`` it reads and writes python-can's datagrams itself
-(:class:`_MulticastWire`, same wire format): own echoes are recognised by
-their sender tag in the raw bytes and never unpacked, and sends reuse a
-msgpack header cached per frame kind (``docs/timing.md``, "The bus fast path").
+On that wire a node opens the ``hil_udp`` python-can interface
+(:class:`hil_shared.udp_interface.HilUdpMulticastBus`, registered under python-can's
+``can.interface`` entry points): the same datagrams as python-can's own ``udp_multicast``
+backend, with the node's own echoes dropped before unpacking, only its own group heard and
+bad datagrams counted.  A :class:`BusEndpoint` wraps the python-can bus of one node (plant,
+DUT, test host) through python-can's public API: it drops the node's own frames on any
+backend that hands them back, never raises out of :meth:`BusEndpoint.poll` for a frame the
+backend cannot unpack (it counts it), and can be waited on with :meth:`wait_readable`.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import secrets
 import select
 import socket
-import sys
-import time
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 import can
 
-from hil_shared import settings
+from hil_shared import settings, udp_interface
 from hil_shared.errors import ConfigError, HilError
 from hil_shared.settings import setting
 
@@ -48,7 +44,6 @@ PYTHON_CAN_ENV_CHANNEL = "CAN_CHANNEL"
 PYTHON_CAN_ENV_CONFIG = "CAN_CONFIG"
 
 DEFAULT_INTERFACE = "udp_multicast"
-UDP_RCVBUF_BYTES = 8 * 1024 * 1024
 _ALL_SCOPES = ("harness", "emulator", "dut")
 
 
@@ -77,7 +72,7 @@ class BusConfig:
 
     def resolved(self) -> "BusConfig":
         """A config with a concrete channel (and port): unique ones for udp_multicast."""
-        if self.interface == "udp_multicast":
+        if is_udp_wire(self.interface):
             channel = self.channel or unique_multicast_group()
             port = self.port or unique_port()
             if not is_host_local_group(channel):
@@ -147,11 +142,16 @@ def afcan_available() -> bool:
     return True
 
 
+def is_udp_wire(interface: str) -> bool:
+    """Whether ``interface`` names python-can's udp_multicast wire (its own backend or ``hil_udp``)."""
+    return interface in ("udp_multicast", udp_interface.INTERFACE_NAME)
+
+
 def bus_kwargs(config: BusConfig) -> dict[str, Any]:
     """The python-can keyword arguments (besides interface and channel) that open this bus."""
     cfg = config.resolved()
     kwargs: dict[str, Any] = dict(cfg.options)
-    if cfg.interface == "udp_multicast":
+    if is_udp_wire(cfg.interface):
         kwargs.setdefault("port", cfg.port)
         kwargs.setdefault("hop_limit", 1)
         # Receive FD frames too, so that a misbehaving node's FD frames are counted, not silently lost.
@@ -161,205 +161,64 @@ def bus_kwargs(config: BusConfig) -> dict[str, Any]:
     return kwargs
 
 
-def open_bus(config: BusConfig) -> can.BusABC:
-    """Open the python-can bus ``config`` names (resolved first)."""
+def open_bus(config: BusConfig, node: str = "can") -> can.BusABC:
+    """Open the python-can bus ``config`` names (resolved first).
+
+    On the udp_multicast wire that is the ``hil_udp`` interface (``node`` names its sender
+    tag); python-can finds it by its entry point, or, in a source tree that was never
+    installed, it is opened directly.  Any other interface is python-can's own.
+    """
     cfg = config.resolved()
     kwargs = bus_kwargs(cfg)
+    interface = cfg.interface
+    if is_udp_wire(cfg.interface):
+        interface = udp_interface.INTERFACE_NAME
+        kwargs["node"] = node
     try:
-        bus = can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
+        try:
+            return can.Bus(interface=interface, channel=cfg.channel, **kwargs)
+        except can.CanInterfaceNotImplementedError:
+            if interface != udp_interface.INTERFACE_NAME or interface in can.interfaces.BACKENDS:
+                raise
+            return udp_interface.HilUdpMulticastBus(channel=cfg.channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as err:
         raise HilError(f"cannot open CAN bus {cfg.describe()}: {err}") from err
-    if cfg.interface == "udp_multicast":
-        _enlarge_receive_buffer(bus)
-        _only_own_groups(bus)
-    return bus
-
-
-def _multicast_socket(bus: can.BusABC) -> socket.socket | None:
-    return getattr(getattr(bus, "_multicast", None), "_socket", None)
-
-
-#: Linux ``IPV6_MULTICAST_ALL`` (include/uapi/linux/in6.h; Python's socket module does not name it)
-IPV6_MULTICAST_ALL = getattr(socket, "IPV6_MULTICAST_ALL", 29)
-
-
-def _only_own_groups(bus: can.BusABC) -> bool:
-    """Deliver to this socket only the groups it joined (``IPV6_MULTICAST_ALL`` = 0); True if set.
-
-    python-can binds its socket to ``[::]:port``.  With the kernel's default
-    (``IPV6_MULTICAST_ALL`` = 1) such a socket receives every multicast datagram
-    to that port for any group *any* socket on the host joined, so two runs that
-    drew the same port would hear each other.  Set after python-can made the
-    socket (it offers no hook); where the option does not exist (not Linux, a
-    kernel before 4.20) the bus still works and isolation rests on the random port.
-    Datagrams queued in the moment between python-can's bind and the option are
-    dropped: they may be another run's (seen once: one foreign ForceSetpoint).
-    """
-    sock = _multicast_socket(bus)
-    if sock is None or not sys.platform.startswith("linux"):
-        return False
-    try:
-        sock.setsockopt(socket.IPPROTO_IPV6, IPV6_MULTICAST_ALL, 0)
-    except OSError:
-        return False
-    _drop_queued(sock)
-    return True
-
-
-def _drop_queued(sock: socket.socket) -> int:
-    """Read and drop every datagram already queued on ``sock`` (never blocks); how many."""
-    dropped = 0
-    while True:
-        try:
-            sock.recv(65536, socket.MSG_DONTWAIT)
-        except (BlockingIOError, InterruptedError):
-            return dropped
-        except OSError:
-            return dropped
-        dropped += 1
-
-
-def _enlarge_receive_buffer(bus: can.BusABC) -> None:
-    sock = _multicast_socket(bus)
-    if sock is None:
-        return
-    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-        if option is None:
-            continue
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, option, UDP_RCVBUF_BYTES)
-            return
-        except OSError:
-            continue
-
-
-class _MulticastWire:
-    """Raw datagram I/O for python-can's ``udp_multicast`` wire format (msgpack maps).
-
-    Bypasses python-can's per-frame ``select`` + ``recvmsg`` + unpack on the
-    receive side and its dict building + ``packb`` on the send side, while
-    staying byte-compatible with it: any python-can ``udp_multicast`` peer
-    reads what this sends, and this reads what any peer sends.
-
-    * receive: ``recv(MSG_DONTWAIT)`` on python-can's own socket; a datagram
-      that carries this node's sender tag (the packed ``"channel": tag``
-      pair, found in the raw bytes) is an own echo and is dropped *before*
-      any msgpack work; only foreign datagrams are unpacked.
-    * send: the msgpack map is assembled from a header cached per frame kind
-      (id, flags, dlc) plus the payload; the ``timestamp`` field is sent as
-      0.0 (python-can receivers replace it with their receive time anyway).
-    """
-
-    KEYS_BEFORE_DATA = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame",
-                        "channel", "dlc")
-    KEYS_AFTER_DATA = ("is_fd", "bitrate_switch", "error_state_indicator")
-
-    def __init__(self, bus: can.BusABC, tag: str) -> None:
-        import msgpack
-
-        self._msgpack = msgpack
-        mc = bus._multicast  # python-can internals: checked here once, so a version change fails loudly
-        self.sock: socket.socket = mc._socket
-        self.dest = mc._send_destination
-        self.max_buffer = int(getattr(mc, "max_buffer", 4096))
-        self.sock.settimeout(None)  # blocking sends (recv uses MSG_DONTWAIT); python-can may re-set it
-        self.tag = tag
-        self.tag_bytes = msgpack.packb("channel") + msgpack.packb(tag)
-        self._headers: dict[tuple, tuple[bytes, bytes]] = {}
-        self._unpackb = msgpack.unpackb
-        self._dontwait = socket.MSG_DONTWAIT
-        self._poller = select.poll()
-        self._poller.register(self.sock, select.POLLIN)
-        self._rx_fields: dict[tuple, dict] = {}
-
-    def _template(self, key: tuple) -> tuple[bytes, bytes]:
-        arbitration_id, is_extended, is_remote, is_error, dlc, is_fd, brs, esi = key
-        packb = self._msgpack.packb
-        before = {"timestamp": 0.0, "arbitration_id": arbitration_id, "is_extended_id": is_extended,
-                  "is_remote_frame": is_remote, "is_error_frame": is_error, "channel": self.tag, "dlc": dlc}
-        after = {"is_fd": is_fd, "bitrate_switch": brs, "error_state_indicator": esi}
-        head = b"\x8b" + b"".join(packb(k) + packb(v, use_bin_type=True) for k, v in before.items())
-        head += packb("data")
-        tail = b"".join(packb(k) + packb(v) for k, v in after.items())
-        self._headers[key] = (head, tail)
-        return head, tail
-
-    def pack(self, msg: can.Message) -> bytes:
-        """The datagram python-can's ``pack_message`` would make (timestamp 0.0, channel = tag)."""
-        key = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame, msg.dlc,
-               msg.is_fd, msg.bitrate_switch, msg.error_state_indicator)
-        ht = self._headers.get(key)
-        if ht is None:
-            ht = self._template(key)
-        data = bytes(msg.data)
-        return b"".join((ht[0], b"\xc4", bytes((len(data),)), data, ht[1]))
-
-    def send(self, msg: can.Message) -> None:
-        data = self.pack(msg)
-        if self.sock.sendto(data, self.dest) < len(data):
-            raise OSError(f"udp_multicast send: short write of {len(data)} bytes")
-
-    def readable(self) -> bool:
-        """Whether a datagram is waiting (``poll(0)``: cheaper than a failing non-blocking recv)."""
-        return bool(self._poller.poll(0))
-
-    def recv_raw(self) -> bytes | None:
-        """One datagram waiting now, or None (never blocks)."""
-        try:
-            return self.sock.recv(self.max_buffer, self._dontwait)
-        except (BlockingIOError, InterruptedError):
-            return None
-
-    def unpack(self, raw: bytes) -> can.Message:
-        """A foreign datagram as a can.Message (raises on anything python-can would refuse).
-
-        Datagrams laid out like ours (``... "data": bin8 payload, is_fd, ...``)
-        whose fields around the payload were seen before skip msgpack: the
-        fields are cached per (bytes before the payload, payload length,
-        bytes after), validated once by a full unpack with ``check=True``.
-        """
-        i = raw.find(b"\xa4data\xc4")
-        if i > 0:
-            n = raw[i + 6] if len(raw) > i + 6 else -1
-            key = (raw[:i], n, raw[i + 7 + n:])
-            fields = self._rx_fields.get(key)
-            if fields is not None:
-                return can.Message(timestamp=time.time(), data=raw[i + 7:i + 7 + n], check=False, **fields)
-        d = self._unpackb(raw, raw=False)
-        d["timestamp"] = time.time()
-        msg = can.Message(check=True, **d)
-        if i > 0 and len(self._rx_fields) < 256 and isinstance(d.get("data"), bytes) and len(d["data"]) == n:
-            del d["timestamp"], d["data"]
-            self._rx_fields[key] = d
-        return msg
 
 
 class BusEndpoint:
     """One node's connection to the bus.
 
-    ``node`` tags the frames this endpoint sends (in the ``channel`` field that
-    udp_multicast carries), so the echo of its own frames can be dropped.
-    On udp_multicast the endpoint reads and writes the raw datagrams itself
-    (:class:`_MulticastWire`): own echoes are recognised by their tag in the
-    raw bytes and never unpacked.  Other interfaces go through python-can.
+    ``node`` names the frames this endpoint sends.  On the udp_multicast wire the
+    ``hil_udp`` bus itself drops and counts the node's own echoes (the loopback hands them
+    back) and the datagrams it cannot unpack; other backends (socketcan, virtual) do not
+    hand a sender its own frames back.
     """
 
     def __init__(self, config: BusConfig, node: str) -> None:
         self.config = config.resolved()
         self.node = node
-        self._tag = f"{node}-{os.getpid()}-{secrets.token_hex(3)}"
-        self._echoes = self.config.interface == "udp_multicast"
-        self.bus = open_bus(self.config)
-        self.own_echo = 0
-        self.undecodable = 0
+        self.bus = open_bus(self.config, node)
+        self._udp = isinstance(self.bus, udp_interface.HilUdpMulticastBus)
+        self._undecodable = 0
         self.send_errors = 0
         self._fileno = self._get_fileno()
         self._closed = False
-        self._wire: _MulticastWire | None = None
-        if self._echoes and getattr(self.bus, "_multicast", None) is not None:
-            self._wire = _MulticastWire(self.bus, self._tag)
         #: frames taken by :meth:`wait_readable` on a bus without a file descriptor (python-can's virtual)
         self._pending: list[can.Message] = []
+
+    @property
+    def own_echo(self) -> int:
+        """This node's own frames handed back by the bus and dropped."""
+        return self.bus.own_echoes if self._udp else 0
+
+    @property
+    def undecodable(self) -> int:
+        """Frames the backend could not unpack (counted, never raised)."""
+        return self._undecodable + (self.bus.undecodable if self._udp else 0)
+
+    def kernel_rx_drops(self) -> int | None:
+        """Datagrams the kernel dropped on the bus socket (udp wire); None where unknown."""
+        return self.bus.kernel_rx_drops() if self._udp else None
 
     def _get_fileno(self) -> int:
         try:
@@ -370,71 +229,22 @@ class BusEndpoint:
 
     def send(self, msg: can.Message) -> bool:
         """Send one frame; returns False (and counts) if the backend refused it."""
-        wire = self._wire
         try:
-            if wire is not None:
-                wire.send(msg)
-            else:
-                if self._echoes:
-                    msg.channel = self._tag
-                self.bus.send(msg)
+            self.bus.send(msg)
         except (can.CanError, OSError, ValueError, TypeError):
             self.send_errors += 1
             return False
         return True
 
-    def _recv_now(self) -> can.Message | None:
-        """udp_multicast: the next foreign frame waiting now, or None (never blocks)."""
-        wire = self._wire
-        if not wire.readable():
-            return None
-        tag = wire.tag_bytes
-        while True:
-            raw = wire.recv_raw()
-            if raw is None:
-                return None
-            if tag in raw:
-                self.own_echo += 1
-                continue
-            try:
-                return wire.unpack(raw)
-            except Exception:  # noqa: BLE001 - any malformed datagram is counted, never raised
-                self.undecodable += 1
-
     def recv(self, timeout: float | None = 0.0) -> can.Message | None:
         """One foreign frame, or None if none arrived within ``timeout`` s (None: wait for ever)."""
         if self._pending:
             return self._pending.pop(0)
-        if self._wire is not None:
-            msg = self._recv_now()
-            if msg is not None or timeout == 0.0:
-                return msg
-            deadline = None if timeout is None else time.monotonic() + max(timeout, 0.0)
-            while True:
-                left = None if deadline is None else deadline - time.monotonic()
-                if left is not None and left <= 0.0:
-                    return None
-                try:
-                    ready, _, _ = select.select([self._fileno], [], [], left)
-                except InterruptedError:
-                    continue
-                except (OSError, ValueError):
-                    return None
-                if ready:
-                    msg = self._recv_now()
-                    if msg is not None:
-                        return msg
         while True:
             try:
                 msg = self.bus.recv(timeout)
             except (can.CanError, OSError, ValueError, TypeError):
-                self.undecodable += 1
-                timeout = 0.0
-                continue
-            if msg is None:
-                return None
-            if self._echoes and msg.channel == self._tag:
-                self.own_echo += 1
+                self._undecodable += 1
                 timeout = 0.0
                 continue
             return msg

@@ -20,7 +20,6 @@ The loop talks to it through methods only: :meth:`PlantLink.send_step`,
 
 from __future__ import annotations
 
-import os
 import time
 from typing import Callable
 
@@ -265,7 +264,7 @@ class PlantLink:
     # ----------------------------------------------------------------- stats
     def capture_kernel_drops(self) -> None:
         """Read how many datagrams the kernel dropped on the bus socket (call before the bus closes)."""
-        self.kernel_rx_drops = socket_rx_drops(getattr(self.ep, "_fileno", -1))
+        self.kernel_rx_drops = self.ep.kernel_rx_drops()
 
     def heard_summary(self) -> str:
         """What the plant heard from the DUT side so far, for a start-up timeout's reason."""
@@ -299,21 +298,3 @@ class PlantLink:
         out["other"] = self.rx_other.as_dict()
         return out
 
-
-def socket_rx_drops(fileno: int) -> int | None:
-    """Datagrams the kernel dropped on UDP socket ``fileno`` (its ``drops`` column in /proc/self/net/udp6|udp)."""
-    try:
-        inode = str(os.fstat(fileno).st_ino)
-    except (OSError, TypeError, ValueError):
-        return None
-    for table in ("udp6", "udp"):
-        try:
-            with open(f"/proc/self/net/{table}") as fh:
-                lines = fh.read().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            cols = line.split()
-            if len(cols) > 12 and cols[9] == inode:
-                return int(cols[12])
-    return None

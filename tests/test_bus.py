@@ -14,6 +14,7 @@ import pytest
 from hil_shared.bus import BusConfig, BusEndpoint, afcan_available, is_host_local_group
 from hil_shared.errors import ConfigError
 from hil_shared.protocol import Protocol
+from hil_shared.udp_interface import INTERFACE_NAME, HilUdpMulticastBus
 
 PROTO = Protocol()
 
@@ -119,8 +120,8 @@ def test_fast_send_path_is_byte_identical_to_python_can_pack_message():
 
     cfg = BusConfig().resolved()
     with BusEndpoint(cfg, "plant") as ep:
-        wire = ep._wire
-        assert wire is not None
+        wire = ep.bus
+        assert isinstance(wire, HilUdpMulticastBus)
         for msg in (can.Message(arbitration_id=0x110, data=bytes(range(8)), is_extended_id=False),
                     can.Message(arbitration_id=0x18FF0001, data=b"\x01\x02", is_extended_id=True),
                     can.Message(arbitration_id=0x111, data=bytes(range(64)), is_fd=True, is_extended_id=False)):
@@ -144,9 +145,61 @@ def test_endpoint_interoperates_with_a_plain_python_can_udp_multicast_bus():
             seen = None
             while seen is None and time.monotonic() < deadline:
                 m = plain.recv(0.1)
-                if m is not None and m.channel == ep._wire.tag:
+                if m is not None and m.channel == ep.bus.tag:
                     seen = m
             assert seen is not None and PROTO.decode(seen).signals["Step"] == 7
             assert ep.undecodable == 0
     finally:
         plain.shutdown()
+
+
+def test_hil_udp_is_a_python_can_interface_found_by_its_entry_point():
+    """A user's ``can.Bus(interface="hil_udp")`` gets the backend the harness uses, and talks to the harness."""
+    cfg = BusConfig().resolved()
+    user = can.Bus(interface=INTERFACE_NAME, channel=cfg.channel, port=cfg.port)
+    try:
+        assert isinstance(user, HilUdpMulticastBus)
+        with BusEndpoint(cfg, "plant") as ep:
+            user.send(_frame(4))
+            got = _collect(ep, 1)
+            assert [PROTO.decode(m).signals["Step"] for m in got] == [4]
+            ep.send(_frame(5))
+            seen = user.recv(3.0)
+            assert seen is not None and PROTO.decode(seen).signals["Step"] == 5
+            assert user.recv(0.2) is None  # its own frame came back and was dropped
+            assert user.own_echoes == 1 and user.undecodable == 0
+    finally:
+        user.shutdown()
+        user.shutdown()  # safe twice
+
+
+def test_two_groups_on_one_port_do_not_hear_each_other():
+    """IPV6_MULTICAST_ALL off: a socket bound to [::]:port hears only the group it joined."""
+    a = BusConfig().resolved()
+    b = BusConfig(port=a.port).resolved()
+    assert a.channel != b.channel and a.port == b.port
+    with BusEndpoint(a, "a") as ep_a, BusEndpoint(b, "b") as ep_b, BusEndpoint(b, "c") as ep_c:
+        ep_a.send(_frame(1))
+        ep_b.send(_frame(2))
+        got_c = _collect(ep_c, 1)
+        assert [PROTO.decode(m).signals["Step"] for m in got_c] == [2]
+        _collect(ep_b, 1, timeout_s=0.2)
+        assert ep_b.poll() == []  # only its own echo, dropped
+        assert ep_b.own_echo == 1
+
+
+def test_source_uses_no_private_python_can_names():
+    """The harness extends python-can through its front door: no backend internals are read anywhere."""
+    import pathlib
+    import re
+
+    root = pathlib.Path(__file__).resolve().parent.parent
+    private = re.compile(r"\._multicast\b|_send_destination|GeneralPurposeUdpMulticastBus|\._recv_internal\(")
+    offenders = []
+    for path in root.rglob("*.py"):
+        if any(part in (".git", "build", ".venv") for part in path.parts) or path.name == "test_bus.py":
+            continue
+        for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            if private.search(line):
+                offenders.append(f"{path.relative_to(root)}:{n}: {line.strip()}")
+    assert offenders == []

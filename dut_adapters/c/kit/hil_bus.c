@@ -6,6 +6,8 @@
  * udp_multicast, as python-can 4.x does it (can/interfaces/udp_multicast):
  *   socket(AF_INET6, SOCK_DGRAM); IPV6_MULTICAST_HOPS = 1; SO_REUSEADDR and
  *   SO_REUSEPORT = 1; SO_TIMESTAMPNS = 1; bind [::]:port; IPV6_JOIN_GROUP group on interface 0;
+ *   (and, as the harness's hil_udp interface, IPV6_MULTICAST_ALL = 0 before bind: only the
+ *   joined group is heard);
  *   one frame per datagram, a msgpack map of 11 keys; the receiver unpacks it
  *   and builds can.Message(check=True).  Multicast loopback is on, so every
  *   member -- the sender too -- receives each datagram: a node marks what it
@@ -40,6 +42,12 @@
 
 #define UDP_MAX_DATAGRAM 4096      /* python-can's max_buffer */
 #define UDP_RCVBUF_BYTES (8 * 1024 * 1024)
+/* Linux IPV6_MULTICAST_ALL (include/uapi/linux/in6.h); not every libc names it */
+#ifdef IPV6_MULTICAST_ALL
+#define HIL_IPV6_MULTICAST_ALL IPV6_MULTICAST_ALL
+#else
+#define HIL_IPV6_MULTICAST_ALL 29
+#endif
 
 /* ---------------------------------------------------------------------- */
 /* E2E CRC */
@@ -480,11 +488,19 @@ static int open_udp(hil_bus *bus, char *err, size_t err_len)
     /* as python-can (its receive timestamps); plain recv() never reads them */
     (void)setsockopt(bus->fd, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one);
 #endif
-    /* absorb bursts in the kernel, as hil_shared/bus.py does (SO_RCVBUFFORCE needs CAP_NET_ADMIN) */
+    /* absorb bursts in the kernel, as hil_shared/udp_interface.py does (SO_RCVBUFFORCE needs CAP_NET_ADMIN) */
 #ifdef SO_RCVBUFFORCE
     if (setsockopt(bus->fd, SOL_SOCKET, SO_RCVBUFFORCE, &rcvbuf, sizeof rcvbuf) < 0)
 #endif
         (void)setsockopt(bus->fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
+#ifdef __linux__
+    /* hear only the group joined below (Linux >= 4.20; older kernels: isolation rests on the
+       random port), as the harness's hil_udp interface does (hil_shared/udp_interface.py) */
+    {
+        int all = 0;
+        (void)setsockopt(bus->fd, IPPROTO_IPV6, HIL_IPV6_MULTICAST_ALL, &all, sizeof all);
+    }
+#endif
     memset(&addr, 0, sizeof addr);
     addr.sin6_family = AF_INET6;
     addr.sin6_addr = in6addr_any;
