@@ -23,6 +23,9 @@ REALTIME_HEARTBEAT_S = 0.5
 LOCKSTEP_HEARTBEAT_S = 10.0
 
 
+#: recording profiles (docs/recording.md, "Profiles"): full keeps every truth value as float64
+RECORDING_PROFILES = ("full", "lean")
+
 @dataclass(frozen=True)
 class RunSettings:
     """Every setting of one run (see the module docstring).  All have defaults except ``condition``."""
@@ -60,6 +63,10 @@ class RunSettings:
     lockstep_spin_us: float = setting(100.0, "lockstep: poll the bus busily this long before blocking", unit="us",
                                       min=0.0, max=1e6, scopes=(E,))
     record: bool = setting(True, "write recording.mcap", type=bool, scopes=(H, E))
+    recording_profile: str = setting("full", "what recording.mcap keeps of the plant's truth: full (float64, "
+                                     "every flow and volume diagnostic) or lean (float32, no flow or volume "
+                                     "diagnostics: campaigns; hil rerun regenerates a lockstep run in full)",
+                                     type=str, choices=RECORDING_PROFILES, scopes=(H, E))
     realtime_measures: bool = setting(True, "realtime: SCHED_FIFO, mlockall, CPU affinity, no gc for the loop",
                                       type=bool, scopes=(E,))
     cpu: str = setting("auto", "realtime: CPU to pin the loop to: auto (the last), none, or an index", type=str,

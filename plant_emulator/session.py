@@ -166,6 +166,7 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
     t0 = time.perf_counter_ns()
     try:
         if s.record and prep.run_dir is not None:
+            from plant_emulator.model.plant import recorded_truth
             from plant_emulator.recording import RunRecorder
 
             rec_path = rundir.RunDir(prep.run_dir).recording
@@ -175,8 +176,11 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
                 "plant_params": prep.params.as_dict(), "bus": prep.bus.describe(),
                 "clock": "wall times: time.perf_counter_ns() - t0 (t0 = bus opened); time base: simulated "
                          "in lockstep, that run clock in realtime", "versions": versions(),
-            }, plant.TRUTH_NAMES[1:], batch_seconds=REALTIME_BATCH_S if s.mode == "realtime" else 0.05,
-                frame_signals="dbc", max_backlog=None if s.mode == "realtime" else 2000)
+                "recording_profile": s.recording_profile,
+            }, recorded_truth(s.recording_profile)[0],
+                batch_seconds=REALTIME_BATCH_S if s.mode == "realtime" else 0.05, frame_signals="dbc",
+                max_backlog=None if s.mode == "realtime" else 2000,
+                truth_type="float32" if s.recording_profile == "lean" else "float64")
             rec_info = {"path": rundir.RECORDING}
         endpoint = BusEndpoint(prep.bus, "plant")
         t0 = time.perf_counter_ns()

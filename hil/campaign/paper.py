@@ -53,6 +53,8 @@ class CampaignSettings:
     plant_set: Mapping[str, Any] = borrow(RunSettings, "plant_set", scopes=H)
     limit: tuple = borrow(RunSettings, "limit", scopes=H)
     record: bool = borrow(RunSettings, "record", scopes=H)
+    #: None: lean in lockstep (every cell is regenerated bit for bit by ``hil rerun``), full in realtime
+    recording_profile: str | None = borrow(RunSettings, "recording_profile", scopes=H, default=None)
     bus: Any = borrow(RunSettings, "bus", scopes=H)
     nominal_set: Mapping[str, Any] = borrow(ReferenceOptions, "nominal_set", scopes=H)
     jobs: int | None = setting(None, "runs at a time (default: 2 in lockstep on 2+ cores, 1 in realtime)",
@@ -120,7 +122,8 @@ def make_cells(cs: CampaignSettings, data: CampaignData, out: Path,
     placeholder = _uses_placeholder(cs.dut_cmd)
     conds: list[str | Condition] = list(condition_objects) or list(cs.conditions or data.conditions)
     run = RunSettings(conditions_file=cs.conditions_file, mode=cs.mode, duration_s=cs.duration_s, seed=cs.seed,
-                      plant_set=cs.plant_set, limit=cs.limit, record=cs.record, bus=cs.bus, out=str(out / "runs"))
+                      plant_set=cs.plant_set, limit=cs.limit, record=cs.record, bus=cs.bus, out=str(out / "runs"),
+                      recording_profile=cs.recording_profile or ("lean" if cs.mode == "lockstep" else "full"))
     cells = []
     for cond in conds:
         cid = cond if isinstance(cond, str) else cond.id

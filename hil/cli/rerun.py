@@ -23,7 +23,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dir", metavar="RUN_DIR", help="the run to repeat")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
     p.add_argument("--json", action="store_true", help="print result.json instead of the summary")
-    settings.add_arguments(p, RunSettings, only=("out",), title="run")
+    settings.add_arguments(p, RunSettings, only=("out", "recording_profile"), title="run")
     settings.add_arguments(p, DutChoice, title="the new DUT (default: the recorded run's)")
 
 
@@ -40,7 +40,10 @@ def run(args: argparse.Namespace) -> int:
             req = dataclasses.replace(req, reference=dataclasses.replace(req.reference,
                                                                          controller=new_dut["controller"]))
     out = getattr(args, "out", None) or str(Path(args.run_dir).resolve().parent)
-    req = dataclasses.replace(req, settings=req.settings.replace(out=out))
+    changes = {"out": out}
+    if getattr(args, "recording_profile", None):  # e.g. a lean campaign cell regenerated with every diagnostic
+        changes["recording_profile"] = args.recording_profile
+    req = dataclasses.replace(req, settings=req.settings.replace(**changes))
     res = run_one(req, progress=not args.quiet)
     print(json.dumps(res.to_json(), indent=2) if args.json else summary_table(res))
     print(f"run directory: {res.run_dir}")

@@ -144,10 +144,16 @@ _STEP_FIELDS = (("uint32", "step", "emulator step number (0 = first control peri
                 ("float64", "t_s", "simulated time of the step, s"))
 
 
-def step_layouts(truth_names: Sequence[str]) -> dict[str, Layout]:
-    """The layouts of the per-step topics for a recorder with these truth names."""
+#: how ``/plant/truth`` stores its values: float64 (the ``full`` recording profile) or float32 (``lean``)
+TRUTH_TYPES = ("float64", "float32")
+
+
+def step_layouts(truth_names: Sequence[str], truth_type: str = "float64") -> dict[str, Layout]:
+    """The layouts of the per-step topics for a recorder with these truth names (values as ``truth_type``)."""
+    if truth_type not in TRUTH_TYPES:
+        raise ValueError(f"truth_type {truth_type!r} is not one of {TRUTH_TYPES}")
     out = {TOPIC_TRUTH: Layout(TOPIC_TRUTH, _STEP_FIELDS + tuple(
-        ("float64", n, f"true plant value, unit {unit_of(n)}") for n in truth_names))}
+        (truth_type, n, f"true plant value, unit {unit_of(n)}") for n in truth_names))}
     for topic in (TOPIC_SENSORS, TOPIC_SETPOINT, TOPIC_COMMAND):
         fields = []
         for n in STEP_NAMES[topic]:

@@ -10,6 +10,7 @@ import numpy as np
 from hil_shared.faults import FaultSchedule
 from hil_shared.run_settings import RunSettings
 from plant_emulator.link import PlantLink
+from plant_emulator.model.plant import recorded_truth
 
 from .records import PROGRESS_PERIOD_NS, STATUS_PERIOD_NS, Outcome, Stop, OperatorStop, StepLog, StopRequest
 
@@ -56,7 +57,8 @@ class StepMachinery:
             if faults else None
         link.use_bus_faults(self.injector.bus if self.injector is not None else None)
         names = plant.TRUTH_NAMES
-        self.truth_names = names[1:]  # without t_s (the recorder adds step and t_s)
+        #: the recorded truth values (without t_s: the recorder adds step and t_s) and where they are
+        self.truth_names, self.truth_index = recorded_truth(settings.recording_profile)
         self.i_force = names.index("force_N")
         self.i_p1 = names.index("p1_Pa")
         self.i_p2 = names.index("p2_Pa")
@@ -124,7 +126,7 @@ class StepMachinery:
         log.p2_mV[step] = s.p2_mV
         rec = self.rec
         if rec is not None:
-            rec.sample(step, log.t_s[step], tv[1:], s.p1_mV, s.p2_mV, s.ptank_mV, s.xL_mV, s.motor_speed_rpm,
+            rec.sample(step, log.t_s[step], tv[1:] if self.truth_index is None else tv[self.truth_index], s.p1_mV, s.p2_mV, s.ptank_mV, s.xL_mV, s.motor_speed_rpm,
                        log.force_ref_N[step], log.x_L_ref_m[step])
 
     def integrate(self, step: int, chosen) -> None:

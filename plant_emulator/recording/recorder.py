@@ -34,7 +34,7 @@ from hil_shared.errors import RecordingError
 from plant_emulator.recording.spool import append_record
 from plant_emulator.recording.timebase import TIME_BASES
 from hil_shared.recording.topics import (SCHEMA_VERSION, STEP_TOPICS, TOPIC_COMMAND, TOPIC_SENSORS, TOPIC_SETPOINT,
-                                  TOPIC_TRUTH, dumps)
+                                  TOPIC_TRUTH, TRUTH_TYPES, dumps)
 
 SEND_WALL_NS = 20_000_000  # the caller ships its buffered rows at least this often (wall clock)
 SEND_CALLS = 1024  # ... and whenever this many calls are buffered
@@ -84,6 +84,9 @@ class RunRecorder:
         (signals of ``ok`` frames, incl. CRC and Counter; others null): cheapest.
     close_timeout_s
         Longest :meth:`close` waits for the writer to finish the file.
+    truth_type
+        ``"float64"`` or ``"float32"``: how ``/plant/truth`` stores its values (the caller
+        still hands float64; the writer rounds).
     writer_nice
         Nice value of the writer during the run (default 0 in lockstep, 19 in
         realtime).  When :meth:`close` starts, the writer goes back to the
@@ -109,9 +112,12 @@ class RunRecorder:
         frame_signals: str = "given",
         close_timeout_s: float = DEFAULT_CLOSE_TIMEOUT_S,
         writer_nice: int | None = None,
+        truth_type: str = "float64",
     ) -> None:
         if not (0 < chunk_seconds <= 1.0):
             raise RecordingError(f"RunRecorder: chunk_seconds={chunk_seconds!r} must be in (0, 1] s")
+        if truth_type not in TRUTH_TYPES:
+            raise RecordingError(f"RunRecorder: truth_type={truth_type!r} must be one of {TRUTH_TYPES}")
         if frame_signals not in ("given", "dbc"):
             raise RecordingError(f"RunRecorder: frame_signals={frame_signals!r} must be 'given' or 'dbc'")
         if time_base is None:
@@ -160,6 +166,7 @@ class RunRecorder:
         meta = dict(metadata)
         meta.setdefault("schema_version", SCHEMA_VERSION)
         meta["truth_names"] = list(self.truth_names)
+        meta["truth_type"] = truth_type
         meta["time_base"] = self.time_base
         meta["period_s"] = self.period_s
         meta["chunk_seconds"] = self.chunk_seconds
@@ -188,7 +195,7 @@ class RunRecorder:
         self._write_record({"kind": "init", "path": str(self.path), "truth_names": self.truth_names,
                             "time_base": self.time_base, "period_s": self.period_s,
                             "chunk_seconds": self.chunk_seconds, "batch_seconds": self.batch_seconds,
-                            "metadata_json": meta_json, "frame_signals": frame_signals})
+                            "metadata_json": meta_json, "frame_signals": frame_signals, "truth_type": truth_type})
         self._next_send_ns = time.perf_counter_ns() + SEND_WALL_NS
 
     # -- context manager ------------------------------------------------------

@@ -64,7 +64,8 @@ class RecordingWriter:
         self.file = open(self.path, "wb")
         self.mcap = McapFile(self.file)
         self.mcap.start(profile="", library=f"pcds-hil recording v{SCHEMA_VERSION}")
-        self.layouts = step_layouts(self.truth_names)
+        self.truth_type = init.get("truth_type", "float64")
+        self.layouts = step_layouts(self.truth_names, self.truth_type)
         self.channels: dict[str, int] = {}
         json_topics = json_schemas()
         for topic in TOPICS:
@@ -79,6 +80,7 @@ class RecordingWriter:
                 encoding = "json"
             if topic == TOPIC_TRUTH:
                 meta["truth_names"] = json.dumps(list(self.truth_names))
+                meta["truth_type"] = self.truth_type
             self.channels[topic] = self.mcap.register_channel(topic, encoding, sid, meta)
         if not self.given_signals:
             self.mcap.add_attachment(DBC_ATTACHMENT, "text/x-dbc", default_dbc_path().read_bytes())
@@ -134,6 +136,9 @@ class RecordingWriter:
             for i, name in enumerate(lay.names[1:]):
                 col = rows[:, 1 + i]
                 p[name] = np.where(np.isfinite(col), col, -1) if name == "answered_step" else col
+        elif topic == TOPIC_TRUTH and self.truth_type == "float32":  # step, t_s, then float32 values
+            p["t_s"] = rows[:, 1]
+            p.view(np.dtype([("step", "<u4"), ("t_s", "<f8"), ("v", "<f4", (rows.shape[1] - 2,))]))["v"] = rows[:, 2:]
         else:  # step, then float64 fields only: fill them as one block
             p.view(np.dtype([("step", "<u4"), ("v", "<f8", (rows.shape[1] - 1,))]))["v"] = rows[:, 1:]
         self._add(topic, self.timebase.step_log_ns(rows[:, 0], rows[:, 1]), p)
