@@ -128,3 +128,52 @@ def test_bad_construction_arguments(params):
         Plant(params, substeps=0)
     with pytest.raises(ConfigError, match="x_L0_m"):
         Plant(params).reset(x_L0_m=1.0)
+
+
+def _python_stages(params, commands, seed=5):
+    """The plant's control period done in Python stage by stage (actuators, model, encoder, sensors),
+    as Plant.step did before it became one compiled call: the reference the compiled period must equal."""
+    from plant_emulator.model.actuators import Actuators
+    from plant_emulator.model.sensors import Sensors
+
+    ref = Plant(params, seed=seed)  # for its initial state only
+    x, u, p, aux = ref._x.copy(), ref._u.copy(), ref._p.copy(), ref._aux.copy()
+    work = np.zeros((5, m.NX))
+    act, sen = Actuators(params), Sensors(params, ref.control_period_s, seed)
+    count_prev = count_now = sen.encoder_count(0.0)
+    rows = []
+    for tick, (d, v1, v2, xl) in enumerate(commands, start=1):
+        i_ref, x1, x2 = act.convert(d, v1, v2)
+        x_prev = u[m.U_XLREF]
+        x_ref = act.load_reference(xl, x_prev)
+        u[m.U_IREF], u[m.U_XV1], u[m.U_XV2], u[m.U_XLREF] = i_ref, x1, x2, x_ref
+        u[m.U_VLREF] = (x_ref - x_prev) / ref.control_period_s if tick > 1 else 0.0
+        assert m.advance(x, u, p, ref.dt_s, ref.substeps, work, aux)
+        count_prev, count_now = count_now, sen.encoder_count(float(x[m.X_TH]))
+        p1, p2, pt = aux[m.A_P1:m.A_PT + 1].tolist()
+        r = sen.read(tick, p1, p2, pt, float(x[m.X_XL]), count_now - count_prev)
+        rows.append(np.concatenate((x, aux, act.applied_V, [r.p1_mV, r.p2_mV, r.ptank_mV, r.xL_mV,
+                                                            r.motor_speed_rpm])))
+    return np.array(rows), act.counters
+
+
+def test_the_compiled_control_period_equals_the_python_stages_bit_for_bit(params):
+    """Actuator sanitising (NaN, saturation), model, encoder and sensors (noise blocks crossed) in one call."""
+    rng = np.random.default_rng(11)
+    n = 1100  # past the first 1024-tick noise block
+    commands = np.column_stack((rng.uniform(-12.0, 12.0, (n, 3)), 0.01 * np.sin(np.arange(n) * 0.01)))
+    commands[100, 0] = math.nan
+    commands[200, 1] = math.inf
+    commands[300, 3] = math.nan
+    expected, counters = _python_stages(params, commands)
+    plant = Plant(params, seed=5)
+    got = []
+    for d, v1, v2, xl in commands:
+        plant.step(d, v1, v2, xl)
+        r = plant.sensor_voltages()
+        assert type(r.p1_mV) is float
+        got.append(np.concatenate((plant._x, plant._aux, plant._applied, [r.p1_mV, r.p2_mV, r.ptank_mV, r.xL_mV,
+                                                                         r.motor_speed_rpm])))
+    np.testing.assert_array_equal(np.array(got), expected)
+    assert plant.actuator_counters == counters
+    assert counters["drive_nonfinite"] == 1 and counters["xL_ref_nonfinite"] == 1 and counters["drive_saturated"] > 50

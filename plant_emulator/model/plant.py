@@ -3,7 +3,8 @@
 :class:`Plant` ties together the actuator stage (command voltages -> model
 inputs), the compiled model (:mod:`plant_emulator.model.equations`, eqs. 1-24 plus the
 loading rig), and the sensor stage (true quantities -> ADC millivolts, eq. 25).
-One :meth:`Plant.step` is one call into compiled code.
+One :meth:`Plant.step` is one call into compiled code (:mod:`plant_emulator.model.period`:
+actuators, model, encoder and sensors of one control period).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import numpy as np
 
 from hil_shared.errors import ConfigError, HilError
 from plant_emulator.model import equations as m
-from plant_emulator.model.actuators import Actuators
+from plant_emulator.model import period as per
+from plant_emulator.model.actuators import COUNTER_NAMES, Actuators
 from plant_emulator.model.params import PlantParams
 from plant_emulator.model.sensors import SensorReading, Sensors
 
@@ -33,6 +35,21 @@ COMMAND_NAMES = (
     "motor_speed_rpm",  # true speed, not the encoder's
 )
 TRUTH_NAMES = ("t_s",) + m.STATE_NAMES + m.AUX_NAMES + COMMAND_NAMES
+#: the flow and volume diagnostics of the truth vector: every flow ``q_k`` and its integral ``vol_k``
+#: (the chamber balances of eqs. 6-9 and 18-21 checked afterwards); the lean recording profile leaves them out
+DIAGNOSTIC_NAMES = m.STATE_NAMES[m.X_Q0:] + m.AUX_NAMES[len(m.AUX_NAMES) - m.NQ:]
+
+
+def recorded_truth(profile: str) -> tuple[tuple[str, ...], np.ndarray | None]:
+    """The truth names a recording of ``profile`` keeps (without ``t_s``) and their indices in
+    :meth:`Plant.truth_vector` (None: all after ``t_s``, the ``full`` profile)."""
+    if profile == "full":
+        return TRUTH_NAMES[1:], None
+    if profile != "lean":
+        raise ConfigError(f"recording profile {profile!r} is not one of full, lean")
+    dropped = set(DIAGNOSTIC_NAMES)
+    index = [i for i, n in enumerate(TRUTH_NAMES) if i > 0 and n not in dropped]
+    return tuple(TRUTH_NAMES[i] for i in index), np.array(index, dtype=np.intp)
 
 
 class ModelDivergedError(HilError, ArithmeticError):
@@ -82,11 +99,13 @@ class Plant:
         self._work = np.zeros((5, m.NX))
         self._actuators = Actuators(params)
         self._sensors = Sensors(params, self.control_period_s, seed)
-        self._tick = 0
+        self._consts = per.pack_consts(self._actuators, self._sensors, self.control_period_s)
+        self._io = np.zeros(per.IO_N)
+        self._counts = np.zeros(len(COUNTER_NAMES), dtype=np.int64)  # actuator counters, COUNTER_NAMES order
+        self._state = np.zeros(per.S_N, dtype=np.int64)  # tick, encoder counts (previous, now)
+        self._applied = np.zeros(3)  # the command voltages as applied (sanitised, saturated)
         self._reading: SensorReading | None = None
         self._reading_tick = -1
-        self._count_prev = 0
-        self._count_now = 0
         self._faults = {"drive_torque_limit_Nm": None, "valve1_stuck_at": None, "valve2_stuck_at": None, "tank_pressure_lost": False}
         self.reset()
 
@@ -129,13 +148,13 @@ class Plant:
         self._u[m.U_XLREF] = x_L0
         self._u[m.U_ILIM] = math.inf
         self._t = 0.0
-        self._tick = 0
         self._reading = None
         self._reading_tick = -1
-        self._count_prev = self._count_now = self._sensors.encoder_count(0.0)
+        count0 = self._sensors.encoder_count(0.0)
+        self._state[:] = (0, count0, count0)
         self._sensors._block_index = -1
-        self._actuators.reset_counters()
-        self._actuators.applied_V[:] = [0.0, 0.0, 0.0]
+        self._counts[:] = 0
+        self._applied[:] = 0.0
         self.set_actuator_fault()
         self._aux[:] = m.auxiliary(self._x, self._u, self._p)
 
@@ -146,33 +165,38 @@ class Plant:
         position reference for this period (its slope feeds the rig's velocity
         feedforward).  Non-finite inputs never reach the model (see actuators).
         """
-        u = self._u
-        i_ref, x1, x2 = self._actuators.convert(drive_cmd_V, valve1_cmd_V, valve2_cmd_V)
-        x_prev = u[m.U_XLREF]
-        x_ref = self._actuators.load_reference(x_L_ref_m, x_prev)
-        u[m.U_IREF] = i_ref
-        u[m.U_XV1] = x1
-        u[m.U_XV2] = x2
-        u[m.U_XLREF] = x_ref
-        u[m.U_VLREF] = (x_ref - x_prev) / self.control_period_s if self._tick > 0 else 0.0
-        ok = m.advance(self._x, u, self._p, self.dt_s, self.substeps, self._work, self._aux)
+        io = self._io
+        io[0] = drive_cmd_V
+        io[1] = valve1_cmd_V
+        io[2] = valve2_cmd_V
+        io[3] = x_L_ref_m
+        tick = int(self._state[per.S_TICK]) + 1
+        ok = per.step_period(self._x, self._u, self._p, self._work, self._aux, self.dt_s, self.substeps, io,
+                             self._consts, self._counts, self._applied, self._state,
+                             self._sensors.noise_row(tick))
         if not ok:
             raise ModelDivergedError(
                 f"plant state became non-finite at t = {self._t + self.control_period_s:.6f} s "
-                f"(substeps = {self.substeps}, inputs = {dict(zip(m.INPUT_NAMES, u.tolist()))})"
+                f"(substeps = {self.substeps}, inputs = {dict(zip(m.INPUT_NAMES, self._u.tolist()))})"
             )
-        self._tick += 1
-        self._t = self._tick * self.control_period_s
-        self._count_prev = self._count_now
-        self._count_now = self._sensors.encoder_count(float(self._x[m.X_TH]))
+        self._t = tick * self.control_period_s
+        self._reading = SensorReading(*io[per.IO_P1_MV:].tolist())
+        self._reading_tick = tick
 
     # ------------------------------------------------------------------ outputs
+    @property
+    def _tick(self) -> int:
+        return int(self._state[per.S_TICK])
+
     def sensor_voltages(self) -> SensorReading:
-        """What the ECU reads this period (noise + ADC; the same value however often asked)."""
+        """What the ECU reads this period (noise + ADC; the same value however often asked).
+
+        :meth:`step` computes it (compiled); at tick 0 and after :meth:`reset` it is made here."""
         if self._reading_tick != self._tick:
             p1, p2, pt = self._aux[m.A_P1 : m.A_PT + 1].tolist()
+            st = self._state
             self._reading = self._sensors.read(
-                self._tick, p1, p2, pt, float(self._x[m.X_XL]), self._count_now - self._count_prev
+                self._tick, p1, p2, pt, float(self._x[m.X_XL]), int(st[per.S_COUNT_NOW] - st[per.S_COUNT_PREV])
             )
             self._reading_tick = self._tick
         return self._reading  # type: ignore[return-value]
@@ -180,7 +204,7 @@ class Plant:
     def truth_vector(self) -> np.ndarray:
         """All true quantities as one array in :data:`TRUTH_NAMES` order (for recorders)."""
         u = self._u
-        a = self._actuators.applied_V
+        a = self._applied
         cmds = (
             a[0], a[1], a[2], u[m.U_XLREF], u[m.U_VLREF], u[m.U_XV1], u[m.U_XV2],
             self._x[m.X_W] * 60.0 / (2.0 * math.pi),
@@ -218,7 +242,7 @@ class Plant:
     @property
     def actuator_counters(self) -> dict[str, int]:
         """Counts of saturated and non-finite commands since reset."""
-        return dict(self._actuators.counters)
+        return dict(zip(COUNTER_NAMES, self._counts.tolist()))
 
     @property
     def faults(self) -> dict[str, object]:

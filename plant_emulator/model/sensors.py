@@ -57,14 +57,24 @@ class Sensors:
         self.rpm_per_count = 60.0 / (self.counts_per_rev * control_period_s)
         self.seed = int(seed)
         self._block_index = -1
-        self._block: list[list[float]] = []
+        self._block = np.zeros((_BLOCK, _NOISY_CHANNELS))
+        self._rows: list[list[float]] = []
 
-    def _noise_at(self, tick: int) -> list[float]:
+    def _draw(self, tick: int) -> None:
         b = tick // _BLOCK
         if b != self._block_index:
             rng = np.random.default_rng([self.seed, b])
-            self._block = (rng.standard_normal((_BLOCK, _NOISY_CHANNELS)) * self.noise).tolist()
+            self._block = rng.standard_normal((_BLOCK, _NOISY_CHANNELS)) * self.noise
+            self._rows = self._block.tolist()
             self._block_index = b
+
+    def _noise_at(self, tick: int) -> list[float]:
+        self._draw(tick)
+        return self._rows[tick % _BLOCK]
+
+    def noise_row(self, tick: int) -> np.ndarray:
+        """The noise of tick ``tick`` (mV, channels p1, p2, ptank, xL) as a view of its block."""
+        self._draw(tick)
         return self._block[tick % _BLOCK]
 
     def adc(self, mV: float) -> float:
