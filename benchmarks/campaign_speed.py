@@ -21,8 +21,8 @@ default), and prints, last::
 ``--compare-jobs 1,2`` runs the same campaign once per jobs value and prints
 each figure with a ``_jJ`` suffix.
 
-``--scaling`` prints instead a table of the runs' wall time for 1, 6 and 36
-cells (table1-1 x pid; table1-1 x the six controllers; the whole campaign)
+``--scaling`` prints instead a table of the runs' wall time for 1, 6 and the whole
+campaign's cells (table1-1 x pid; table1-1 x the six controllers; the whole campaign)
 against ``--jobs`` 1 and 2 (no report: the runs are what scales), with the
 wall seconds per cell, so one can read what one machine carries.
 
@@ -62,14 +62,16 @@ def measure(out: Path, jobs: int, args: argparse.Namespace, conditions, controll
                           mode=args.mode, duration_s=args.duration, jobs=jobs, report=report)
     res = run_paper_campaign(cs, progress=not args.quiet, stream=sys.stderr)
     wall = time.monotonic() - t0
-    return {"wall": wall, "runs_wall": res.wall_s, "report_wall": wall - res.wall_s, "sim": res.simulated_s,
+    size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
+    recordings = sum(f.stat().st_size for f in out.rglob("*.mcap"))
+    return {"wall": wall, "output_MB": size / 1e6, "recordings_MB": recordings / 1e6, "runs_wall": res.wall_s, "report_wall": wall - res.wall_s, "sim": res.simulated_s,
             "n": len(res.cells), "failed": sum(1 for c in res.cells if not c.ok), "load": load,
             "report_error": res.report_error}
 
 
 def scaling(base: Path, args: argparse.Namespace) -> None:
     sizes = [(1, ["table1-1"], ["pid"]), (6, ["table1-1"], list(DATA.controllers)),
-             (36, list(DATA.conditions), list(DATA.controllers))]
+             (len(DATA.conditions) * len(DATA.controllers), list(DATA.conditions), list(DATA.controllers))]
     if args.quick:
         sizes = sizes[:2]
     jobs_list = [int(j) for j in args.compare_jobs] if args.compare_jobs else [1, 2]
@@ -121,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"report error{sfx}: {m['report_error']}")
             print(f"paper_campaign_wall_s{sfx}: {m['wall']:.1f}   (runs + table{' + report' if args.report else ''})")
             print(f"runs_wall_s{sfx}: {m['runs_wall']:.1f}")
+            print(f"campaign_output_MB{sfx}: {m['output_MB']:.1f}   (recordings {m['recordings_MB']:.1f} MB; "
+                  f"recording profile {'lean' if args.mode == 'lockstep' else 'full'})")
             print(f"report_wall_s{sfx}: {m['report_wall']:.1f}")
             print(f"simulated_s{sfx}: {m['sim']:.1f}")
             print(f"runs{sfx}: {m['n']}")

@@ -2,6 +2,7 @@
 
 * :mod:`~hil_shared.protocol` - the DBC, the codec and the E2E counters and CRCs (the wire);
 * :mod:`~hil_shared.bus` - opening a python-can bus for a run, the default ``udp_multicast`` group;
+  :mod:`~hil_shared.udp_interface` - ``hil_udp``, the python-can interface every node opens on that wire;
 * :mod:`~hil_shared.settings` and :mod:`~hil_shared.run_settings` - every run setting declared once;
 * :mod:`~hil_shared.conditions`, :mod:`~hil_shared.limits`, :mod:`~hil_shared.faults` - what a run plays and how it is judged, as data;
 * :mod:`~hil_shared.rundir` and :mod:`~hil_shared.documents` - the run directory and its typed documents;
