@@ -176,6 +176,8 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
                 "plant_params": prep.params.as_dict(), "bus": prep.bus.describe(),
                 "clock": "wall times: time.perf_counter_ns() - t0 (t0 = bus opened); time base: simulated "
                          "in lockstep, that run clock in realtime", "versions": versions(),
+                # the run's start as a date (CAN log headers): the wall clock when the recording began
+                "start_unix_s": time.time(),
                 "recording_profile": s.recording_profile,
             }, recorded_truth(s.recording_profile)[0],
                 batch_seconds=REALTIME_BATCH_S if s.mode == "realtime" else 0.05, frame_signals="dbc",
