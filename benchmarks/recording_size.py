@@ -14,7 +14,7 @@ are paced at ``X`` times real time (default 10, what lockstep runs reach) so the
 writer works beside the caller as it does in a run.
 
 Prints, one ``name: value`` per line: bytes per simulated second, the
-extrapolation to the 36-run paper campaign (222 s simulated), the caller's cost
+extrapolation to the 42-run paper campaign (254 s simulated), the caller's cost
 of the recording calls per step (median, p99), the writer's CPU time per
 simulated second, and the wall time ``close()`` took.  To compare with another
 checkout, run it with ``PYTHONPATH=/path/to/other/checkout`` (recorders without
@@ -38,7 +38,7 @@ from hil_shared.protocol.codec import default_protocol
 from hil_shared.recording import read_recording
 from plant_emulator.recording import RunRecorder
 
-PAPER_CAMPAIGN_SIMULATED_S = 222.0
+PAPER_CAMPAIGN_SIMULATED_S = 254.0  # 42 runs (issue 22)
 
 
 def plant_truth(n: int, period_s: float = 1e-3):
@@ -55,15 +55,22 @@ def plant_truth(n: int, period_s: float = 1e-3):
     return tuple(plant.TRUTH_NAMES[1:]), out
 
 
-def run(seconds: float, speed: float, out: Path) -> dict:
+def run(seconds: float, speed: float, out: Path, profile: str = "full") -> dict:
     period = 1e-3
     n = int(seconds / period)
     names, truth = plant_truth(n, period)
+    extra = {}
+    if profile != "full":  # what the emulator records with this profile (plant_emulator.model.plant.recorded_truth)
+        from plant_emulator.model.plant import recorded_truth
+
+        names, index = recorded_truth(profile)
+        truth = np.ascontiguousarray(truth[:, index - 1])  # truth rows start after t_s
+        extra["truth_type"] = "float32"
     proto = default_protocol()
     ids = {m: proto.message(m).frame_id for m in ("PlantAnalog", "PlantMotion", "ForceSetpoint", "DutCommand",
                                                   "PlantStatus")}
     rec = RunRecorder(out, {"mode": "lockstep", "period_s": period, "condition": "bench"}, names,
-                      frame_signals="dbc", max_backlog=2000)
+                      frame_signals="dbc", max_backlog=2000, **extra)
     has_sample = hasattr(rec, "sample")
     cost = np.empty(n)
     t0 = time.perf_counter_ns()
@@ -119,15 +126,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds recorded (default 10)")
     ap.add_argument("--lockstep-speed", type=float, default=10.0, help="pace of the calls, x real time")
+    ap.add_argument("--profile", default="full", choices=("full", "lean"), help="recording profile (default full)")
     args = ap.parse_args()
     import hil_shared.recording as impl
 
     with tempfile.TemporaryDirectory() as d:
-        res = run(args.seconds, args.lockstep_speed, Path(d) / "recording.mcap")
+        res = run(args.seconds, args.lockstep_speed, Path(d) / "recording.mcap", args.profile)
     per_s = res["size_bytes"] / args.seconds
     print(f"implementation: {Path(impl.__file__).parent} (schema_version {impl.SCHEMA_VERSION})")
     print(f"load_average_1min: {os.getloadavg()[0]:.2f}")
-    print(f"simulated_s: {args.seconds:g}  (calls paced at {args.lockstep_speed:g}x real time)")
+    print(f"simulated_s: {args.seconds:g}  (calls paced at {args.lockstep_speed:g}x real time; profile {args.profile})")
     print(f"recording_bytes_per_simulated_s: {per_s:.0f}")
     print(f"recording_bytes_per_step: {per_s / 1000:.0f}")
     print(f"paper_campaign_recordings_MB: {per_s * PAPER_CAMPAIGN_SIMULATED_S / 1e6:.1f}  "
