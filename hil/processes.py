@@ -20,6 +20,7 @@ from hil.spec import ResolvedRun, reference_dut_argv
 from hil_shared.process import ManagedProcess
 from hil_shared.protocol.codec import DEFAULT_DBC
 from hil_shared.rundir import RunDir
+from plant_emulator.stop_request import DUT_EXITED_SIGNAL
 
 
 class _OutputReader(threading.Thread):
@@ -83,6 +84,10 @@ class EmulatorProcess:
 
     def wait(self, timeout_s: float) -> int | None:
         return self.process.wait(timeout_s)
+
+    def tell_dut_exited(self) -> None:
+        """Tell the emulator that the DUT's process has ended: it safe-stops with Reason ``dut_exited``."""
+        self.process.send_signal(DUT_EXITED_SIGNAL)
 
     def stop(self, timeout_s: float) -> int | None:
         """SIGTERM (the emulator safe-stops, closes its recording, writes its summary), SIGKILL after the timeout."""

@@ -45,6 +45,10 @@ def build(r: ResolvedRun, rd: RunDir, summary: EmulatorSummary | None, summary_p
     timing.update(wall_s=emu.wall_s, realtime_factor=emu.realtime_factor, run_wall_s=run_wall_s,
                   dut_step_cost_us=((report.timing or {}).get("step_cost_us") if report else None),
                   dut_realtime_measures=report.realtime_measures if report else None)
+    if sup.dut_placement is not None:
+        timing["dut_placement"] = sup.dut_placement
+    if sup.dut_exit_seen_ns is not None:
+        timing["dut_exit"] = dut_exit_timing(sup, summary)
     rep_frames = report.frames if report is not None else None
     return RunResult(
         outcome=outcome, exit_code=verdict.exit_code(outcome, code), run_dir=str(rd.path), condition=r.condition.id,
@@ -66,6 +70,31 @@ def build(r: ResolvedRun, rd: RunDir, summary: EmulatorSummary | None, summary_p
                   "reference": settings.to_mapping(r.request.reference),
                   "limits": [lim.text() for lim in r.limits]},
         notes=list(sup.notes), versions=versions(), files=rd.existing())
+
+
+def dut_exit_timing(sup: verdict.Supervision, summary: EmulatorSummary | None) -> dict[str, Any]:
+    """How fast a DUT that ended early was seen and the run stopped (``result.json`` ``timing.dut_exit``).
+
+    ``seen_after_start_s``: when the harness saw the exit (its pidfd woke it), from the run's start;
+    ``emulator_told_after_s``: from that moment to the signal to the emulator; ``run_stopped_after_s``: to the
+    emulator's safe stop (its event, on the same CLOCK_MONOTONIC; None when it left no such event, e.g. it
+    was killed before it could arm its signals), ``stop_step`` that stop's step; ``emulator_ended_after_s``:
+    to the emulator's exit (recording closed, summary written).
+    """
+    seen = sup.dut_exit_seen_ns
+
+    def after(ns: int | None) -> float | None:
+        return None if ns is None or seen is None else round((ns - seen) * 1e-9, 6)
+    stopped_ns = stop_step = None
+    t0 = summary.timing.t0_ns if summary is not None and summary.timing is not None else None
+    if t0 is not None:
+        for e in summary.events:
+            if isinstance(e, Mapping) and e.get("kind") == "safe_stop" and isinstance(e.get("t_ns"), int):
+                stopped_ns, stop_step = t0 + e["t_ns"], e.get("step")
+                break
+    return {"seen_after_start_s": sup.dut_ended_wall_s, "emulator_told_after_s": after(sup.emulator_told_ns),
+            "run_stopped_after_s": after(stopped_ns), "stop_step": stop_step,
+            "emulator_ended_after_s": after(sup.emulator_ended_ns)}
 
 
 def _faults(emu: EmulatorSummary, scheduled: list[dict]) -> dict:

@@ -15,6 +15,8 @@ running.  SIGINT and SIGTERM to the harness stop both children and still write
 
 from __future__ import annotations
 
+import os
+import select
 import signal
 import threading
 import time
@@ -84,6 +86,8 @@ def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunRes
                 adapter = dut_adapter_for(r)
                 try:
                     adapter.start(r.bus, rd.path, dict(r.dut.dut_env))
+                    sup.dut_pid = _tell_dut_pid(rd, adapter)
+                    sup.dut_placement = _place_dut(r, sup.dut_pid)
                 except DutError as err:
                     sup.dut_start_failed = str(err)
                 _supervise(r, emu, adapter, sup, t0, bar)
@@ -105,38 +109,103 @@ def _supervise(r: ResolvedRun, emu: EmulatorProcess, adapter, sup: Supervision, 
 
     The DUT has ended when its process has and nothing it started runs on: a
     launcher that exits while the firmware it started still runs is noted, and the
-    DUT counts as running until that firmware ends too.
+    DUT counts as running until that firmware ends too.  The wait sleeps on the
+    DUT's pidfd, so its exit wakes the harness at once; the emulator is then told
+    (:data:`~plant_emulator.stop_request.DUT_EXITED_SIGNAL`) and safe-stops with
+    Reason ``dut_exited`` at its next step or wait, instead of waiting out its
+    start-up or heartbeat bounds.
     """
     deadline = t0 + r.wall_timeout_s
     launcher_exit = None
     next_tree_check = 0.0
-    while emu.poll() is None:
-        now = time.monotonic()
-        p = emu.progress
-        bar.bar(p.get("progress") if p else None, p.get("total") if p else None)
-        if adapter is not None and sup.dut_exit is None and not sup.dut_start_failed:
-            status = adapter.poll() if launcher_exit is None else launcher_exit
-            if status is not None and now >= next_tree_check:
-                lingering = adapter.lingering()
-                if lingering and launcher_exit is None:
-                    launcher_exit = status
-                    sup.notes.append(f"the DUT's process (pid {adapter.info().get('pid')}) ended with "
-                                     f"{exit_text(status)} at {_at(p)}, {now - t0:.2f} s after the start, while "
-                                     f"processes it started run on (pids {', '.join(map(str, lingering))}): the DUT "
-                                     f"runs until they end")
-                if lingering:
-                    next_tree_check = now + TREE_CHECK_S
-                else:
-                    sup.dut_exit = status
-                    sup.dut_ended_early = True
-                    sup.dut_ended_wall_s = now - t0
-                    sup.dut_ended_step = p.get("progress") if p else None
-        if now > deadline:
-            dut = "" if sup.dut_exit is not None else " and the DUT"
-            sup.wall_timeout = (f"the run did not end within its bound of {r.wall_timeout_s:.0f} s "
-                                f"(wall_timeout_s); still running: the emulator ({_at(p)}){dut}")
-            return
-        time.sleep(POLL_S)
+    exit_fd = _exit_fd(adapter) if adapter is not None and not sup.dut_start_failed else None
+    try:
+        while emu.poll() is None:
+            now = time.monotonic()
+            p = emu.progress
+            bar.bar(p.get("progress") if p else None, p.get("total") if p else None)
+            if adapter is not None and sup.dut_exit is None and not sup.dut_start_failed:
+                status = adapter.poll() if launcher_exit is None else launcher_exit
+                if status is not None and now >= next_tree_check:
+                    lingering = adapter.lingering()
+                    if lingering and launcher_exit is None:
+                        launcher_exit = status
+                        sup.notes.append(f"the DUT's process (pid {adapter.info().get('pid')}) ended with "
+                                         f"{exit_text(status)} at {_at(p)}, {now - t0:.2f} s after the start, "
+                                         f"while processes it started run on (pids {', '.join(map(str, lingering))}):"
+                                         f" the DUT runs until they end")
+                    if lingering:
+                        next_tree_check = now + TREE_CHECK_S
+                    else:
+                        sup.dut_exit = status
+                        sup.dut_ended_early = True
+                        sup.dut_ended_wall_s = now - t0
+                        sup.dut_ended_step = p.get("progress") if p else None
+                        sup.dut_exit_seen_ns = time.monotonic_ns()
+                        emu.tell_dut_exited()
+                        sup.emulator_told_ns = time.monotonic_ns()
+                        exit_fd = _close_fd(exit_fd)
+            if now > deadline:
+                dut = "" if sup.dut_exit is not None else " and the DUT"
+                sup.wall_timeout = (f"the run did not end within its bound of {r.wall_timeout_s:.0f} s "
+                                    f"(wall_timeout_s); still running: the emulator ({_at(p)}){dut}")
+                return
+            if exit_fd is not None and launcher_exit is None:
+                select.select([exit_fd], [], [], POLL_S)  # wakes at the DUT's exit
+            else:
+                time.sleep(POLL_S)
+        sup.emulator_ended_ns = time.monotonic_ns()
+    finally:
+        _close_fd(exit_fd)
+
+
+def _tell_dut_pid(rd: RunDir, adapter) -> int | None:
+    """``dut.pid``: the DUT process's pid, for the emulator's starvation watch (realtime; checked afterwards
+    against the pid the harness holds, since the DUT can write in the run directory too)."""
+    pid = adapter.info().get("pid")
+    if isinstance(pid, int):
+        tmp = rd.dut_pid.with_suffix(".tmp")
+        tmp.write_text(f"{pid}\n")
+        os.replace(tmp, rd.dut_pid)
+        return pid
+    return None
+
+
+def _place_dut(r: ResolvedRun, pid: int | None) -> dict | None:
+    """Realtime: the DUT's process on its CPUs at its SCHED_FIFO priority (:mod:`hil.placement`); what was done."""
+    from hil.placement import dut_cpus, place_process
+
+    dut = r.dut
+    if r.settings.mode != "realtime":
+        return None
+    if not dut.dut_realtime:
+        return {"applied": {}, "skipped": {"all": "dut_realtime is off: the DUT schedules itself"}}
+    if pid is None:
+        return {"applied": {}, "skipped": {"all": "no DUT process (external hardware)"}}
+    cpus, why = dut_cpus(dut.dut_cpu, r.settings.cpu)
+    placed = place_process(pid, cpus, dut.dut_rt_priority)
+    placed["cpus_because"] = why
+    return placed
+
+
+def _exit_fd(adapter) -> int | None:
+    """A pidfd of the DUT's process (readable once it has ended), None where there is none (no process,
+    an older kernel): the supervision then polls every :data:`POLL_S`."""
+    pid = adapter.info().get("pid")
+    if not isinstance(pid, int) or not hasattr(os, "pidfd_open"):
+        return None
+    try:
+        return os.pidfd_open(pid)
+    except OSError:
+        return None
+
+
+def _close_fd(fd: int | None) -> None:
+    if fd is not None:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
 
 
 def _at(progress: dict | None) -> str:

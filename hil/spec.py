@@ -29,8 +29,6 @@ from hil_shared.run_settings import RunSettings
 from hil_shared.settings import borrow, setting
 
 H = ("harness",)
-#: SCHED_FIFO priority of the reference DUT in realtime runs, just below the emulator's (10)
-REFERENCE_DUT_RT_PRIORITY = 5
 
 
 @dataclass(frozen=True)
@@ -49,6 +47,14 @@ class DutChoice:
                                scopes=H, metavar="NAME")
     dut_env: Mapping[str, Any] = setting({}, "extra environment variables for the DUT process", kind="json",
                                          type=dict, cli=False, scopes=H)
+    dut_realtime: bool = setting(True, "realtime mode: the harness runs the DUT's process at SCHED_FIFO "
+                                 "dut_rt_priority on dut_cpu, as the emulator runs its loop (docs/timing.md); "
+                                 "turn off for firmware that sets its own scheduling", type=bool, scopes=H)
+    dut_rt_priority: int = setting(5, "realtime: SCHED_FIFO priority the harness gives the DUT's process (below the "
+                                   "emulator loop's 10)", type=int, min=1, max=98, scopes=H)
+    dut_cpu: str = setting("auto", "realtime: CPUs for the DUT's process: auto (those the emulator's loop does "
+                           "not use), none (leave it), or indexes such as 0 or 0,1", type=str, scopes=H,
+                           metavar="CPUS")
     #: reference DUT: busy-poll the bus (None: in lockstep when the run has the machine to itself)
     dut_poll: bool | None = setting(None, "reference DUT: busy-poll the bus (default: in lockstep)", type=bool,
                                     cli=False, scopes=H)
@@ -223,6 +229,9 @@ def resolve(req: RunRequest) -> ResolvedRun:
     schedule = parse_faults(faults, s.period_s, where)
     lims = limits_mod.run_limits(cond.limits, s.limit)
     _check_cpu(s.cpu)
+    from hil.placement import check_cpu_list
+
+    check_cpu_list(dut.dut_cpu)
     if dut.dut_lib is not None and not Path(dut.dut_lib).is_file():
         raise ConfigError(f"--dut-lib {dut.dut_lib}: no such file")
     if dut.external is None and dut.dut_cmd is None and dut.dut_lib is None:
@@ -258,12 +267,13 @@ def _check_cpu(cpu: str) -> None:
 
 
 def reference_dut_argv(r: ResolvedRun) -> list[str]:
-    """The reference DUT's argv for this run (busy-polls in lockstep unless told otherwise)."""
+    """The reference DUT's argv for this run (busy-polls in lockstep unless told otherwise).  In realtime the
+    harness places and schedules it as it does any DUT (:mod:`hil.placement`), so it asks for no priority."""
     from dut_adapters.reference import reference_argv
 
     s, dut = r.settings, r.dut
     poll = dut.dut_poll if dut.dut_poll is not None else s.mode == "lockstep"
-    runtime = RuntimeOptions(poll=bool(poll), rt_priority=REFERENCE_DUT_RT_PRIORITY if s.mode == "realtime" else 0)
+    runtime = RuntimeOptions(poll=bool(poll))
     ref = r.request.reference
     if dut.controller and dut.controller != ref.controller:
         ref = replace(ref, controller=dut.controller)

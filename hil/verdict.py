@@ -18,6 +18,11 @@ the DUT went silent (heartbeat timeout), or stopped       error      heartbeat_t
 answering while its heartbeat stopped too                            command_timeout
 the model diverged                                        error      model_diverged
 the DUT exited non-zero after a finished run              error      dut_exit_code
+realtime: every failing measurement is one of the misses  error      host_overloaded
+(safe stop for unanswered steps, answered_fraction,
+missed_commands, overruns) and passes once the misses
+made while the DUT waited for a CPU or the emulator was
+held off its own are taken out (``timing.host``)
 any measurement outside its limit (a safe stop for a      fail       limits
 DUT fault or for steps the live DUT did not answer counts
 as ``safe_stop = 1``, ``dut_fault = 1``)
@@ -62,6 +67,14 @@ class Supervision:
     dut_ended_wall_s: float | None = None
     dut_ended_step: int | None = None
     dut_stopped_by_harness: bool = False  # it did not exit by itself after the run: SIGTERM
+    #: time.monotonic_ns() when the harness saw the DUT's early end, told the emulator, saw the emulator end
+    dut_exit_seen_ns: int | None = None
+    #: the pid of the DUT process the harness started (the emulator's starvation figures must name it)
+    dut_pid: int | None = None
+    #: realtime: where and how the harness scheduled the DUT's process (:mod:`hil.placement`)
+    dut_placement: dict | None = None
+    emulator_told_ns: int | None = None
+    emulator_ended_ns: int | None = None
     dut_stderr_tail: str = ""
     emulator_stderr_tail: str = ""
     notes: list[str] = field(default_factory=list)
@@ -147,21 +160,10 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
         return error("dut_start_failed", sup.dut_start_failed)
     if sup.wall_timeout:
         return error("wall_timeout", sup.wall_timeout)
-    if summary is None:
-        text = f"the emulator ({exit_text(sup.emulator_exit)}) left no summary: {summary_problem}"
-        if sup.emulator_stderr_tail:
-            text += f"; its stderr: {sup.emulator_stderr_tail}"
-        return error("emulator_failed", text)
-    if summary.error:
-        code = str(summary.error.get("code") or "internal_error")
-        text = f"emulator {exit_text(sup.emulator_exit)}: {summary.error.get('text')}"
-        if code != "config_error" and sup.emulator_stderr_tail:
-            text += f"; its stderr: {sup.emulator_stderr_tail}"
-        return error(code, text, by="emulator")
-    stop = summary.safe_stop
+    stop = summary.safe_stop if summary is not None else None
     step = stop.step if stop else None
     t_s = stop.t_s if stop else None
-    if sup.dut_ended_early and not summary.ok and not _dut_followed_plant(sup.dut_exit, report):
+    if sup.dut_ended_early and (summary is None or not summary.ok) and not _dut_followed_plant(sup.dut_exit, report):
         text = f"the DUT process ended with {exit_text(sup.dut_exit)}"
         if sup.dut_ended_wall_s is not None:
             text += f" at t={sup.dut_ended_wall_s:.2f} s after the start"
@@ -173,7 +175,20 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
             text += f"; its stderr: {sup.dut_stderr_tail}"
         if stop is not None:
             text += f"; emulator: {stop.reason}: {stop.text}"
+        elif summary is None:
+            text += f"; the emulator ({exit_text(sup.emulator_exit)}) left no summary"
         return error("dut_exited", text, s, t_s)
+    if summary is None:
+        text = f"the emulator ({exit_text(sup.emulator_exit)}) left no summary: {summary_problem}"
+        if sup.emulator_stderr_tail:
+            text += f"; its stderr: {sup.emulator_stderr_tail}"
+        return error("emulator_failed", text)
+    if summary.error:
+        code = str(summary.error.get("code") or "internal_error")
+        text = f"emulator {exit_text(sup.emulator_exit)}: {summary.error.get('text')}"
+        if code != "config_error" and sup.emulator_stderr_tail:
+            text += f"; its stderr: {sup.emulator_stderr_tail}"
+        return error(code, text, by="emulator")
     if stop is not None and (stop.reason in _ERROR_STOPS or (stop.reason == "command_timeout" and not stop.dut_alive)):
         what = {"startup_timeout": "the DUT never got ready", "heartbeat_timeout": "the DUT went silent (hung)",
                 "command_timeout": "the DUT stopped answering and its heartbeat stopped too (hung)",
@@ -185,6 +200,9 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
             text += f"; its stderr: {sup.dut_stderr_tail}"
         return error("dut_exit_code", text)
     failed = [m for m in measurements if m.outcome == "fail"]
+    host = host_excuse(summary, sup, failed)
+    if host is not None:
+        return error("host_overloaded", host, step, t_s, "emulator")
     if failed:
         parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" for m in failed]
         text = "; ".join(parts)
@@ -192,6 +210,83 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
             text += f"; safe stop: {stop.reason}: {stop.text}"
         return "fail", "limits", f"limits: {text}", Failure("limits", text, step, t_s, None, "limits")
     return "pass", None, None, None
+
+
+#: the measurements a realtime miss or a late tick moves (the ones the host's starvation can fail)
+MISS_MEASUREMENTS = ("safe_stop", "answered_fraction", "missed_commands", "overruns")
+
+
+def host_figures(summary: EmulatorSummary | None, sup: Supervision) -> dict | None:
+    """The emulator's starvation figures (``timing.host``) if they can be trusted: a realtime run, and the
+    DUT pid watched is the one the harness started (the DUT could have written ``dut.pid``) or none."""
+    if summary is None or summary.mode != "realtime" or summary.timing is None:
+        return None
+    host = summary.timing.host
+    if not isinstance(host, dict):
+        return None
+    watched = host.get("dut_pid")
+    if watched is not None and watched != sup.dut_pid:
+        return None
+    return host
+
+
+def host_excuse(summary: EmulatorSummary | None, sup: Supervision, failed: list[Measurement]) -> str | None:
+    """Why the run is ``error``/``host_overloaded`` (None: it is not).
+
+    Only when every failing measurement is one a miss moves (:data:`MISS_MEASUREMENTS`) and each passes
+    with the host's misses taken out: the safe stop, when the run of misses that made it holds one of the
+    host's; ``answered_fraction`` and ``missed_commands`` with the host's misses counted as answered;
+    ``overruns`` less the host's.  A run that fails anything else too stays the firmware's ``fail``.
+    """
+    host = host_figures(summary, sup)
+    if host is None or not failed or any(m.name not in MISS_MEASUREMENTS for m in failed):
+        return None
+    host_misses = int(host.get("host_misses") or 0)
+    host_overruns = int(host.get("host_overruns") or 0)
+    stop = host.get("stop") or {}
+    ss = summary.safe_stop
+    done = summary.steps.done or 0
+    excused = []
+    for m in failed:
+        if m.name == "safe_stop":
+            ok = ss is not None and ss.reason == "command_timeout" and stop.get("cause") == "host"
+        elif m.name == "answered_fraction" and isinstance(m.value, (int, float)) and done:
+            in_run = min(host_misses, done)
+            ok = _limit_holds(m, min(1.0, m.value + in_run / done))
+        elif m.name == "missed_commands" and isinstance(m.value, int):
+            ok = _limit_holds(m, m.value - host_misses)
+        elif m.name == "overruns" and isinstance(m.value, int):
+            ok = _limit_holds(m, m.value - host_overruns)
+        else:
+            ok = False
+        if not ok:
+            return None
+        excused.append(f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})")
+    worst = max((f for f in host.get("listed") or [] if f.get("cause") == "host"),
+                key=lambda f: max(f.get("dut_wait_us") or 0, f.get("emulator_wait_us") or 0,
+                                  f.get("emulator_late_us") or 0), default=None)
+    text = (f"{host_misses} of {host.get('misses')} missed deadlines came while the DUT waited for a CPU "
+            f"({host.get('dut_waiting_misses')}) or the emulator was held off its own "
+            f"({host.get('emulator_held_misses')})")
+    if host_overruns:
+        text += f", and {host_overruns} of {host.get('overruns')} late ticks while the emulator was held off"
+    if worst is not None:
+        text += (f"; around step {worst['step']} the DUT waited {worst.get('dut_wait_us')} us for a CPU and "
+                 f"computed {worst.get('dut_cpu_us')} us, the emulator waited {worst.get('emulator_wait_us')} us "
+                 f"and ticked {worst.get('emulator_late_us')} us late")
+    text += (f"; DUT run-queue wait {host.get('dut_wait_total_us')} us and {host.get('dut_involuntary_switches')} "
+             f"involuntary context switches over the run")
+    if ss is not None:
+        text += f"; safe stop: {ss.reason}: {ss.text}"
+    return text + f"; failing only because of them: {', '.join(excused)}"
+
+
+def _limit_holds(m: Measurement, value: float) -> bool:
+    """Does ``value`` meet the limit written ``m.limit`` (e.g. ``>= 0.999``)?"""
+    from hil_shared.limits import parse_limit
+
+    lim = parse_limit(f"{m.name} {m.limit}")
+    return bool(lim.holds(value))
 
 
 @dataclass(frozen=True)

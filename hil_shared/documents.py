@@ -124,6 +124,11 @@ class EmulatorTiming:
     command_latency_us: dict[str, Any] | None = None
     actuation_delay_steps: int = 0
     realtime_measures: dict[str, Any] | None = None
+    #: realtime: who had the CPU around each missed deadline (``plant_emulator.starvation``; docs/timing.md)
+    host: dict[str, Any] | None = None
+    #: the run's t0 (bus opened) on the host's CLOCK_MONOTONIC, ns: ``t0_ns + event t_ns`` is comparable with
+    #: the harness's ``time.monotonic_ns()``
+    t0_ns: int | None = None
 
 
 @dataclass

@@ -320,6 +320,16 @@ class ManagedProcess:
             return []
         return [p for p in processes_with_token(self.token) if p != self.proc.pid]
 
+    def send_signal(self, sig: int) -> bool:
+        """``sig`` to the process itself (not its group) while it runs; True if sent."""
+        if self.proc is None or self.proc.poll() is not None:
+            return False
+        try:
+            self.proc.send_signal(sig)
+        except ProcessLookupError:
+            return False
+        return True
+
     def signal_group(self, sig: int) -> None:
         """Send ``sig`` to its process group (its session; children included), even after the leader exited."""
         if self.proc is None:

@@ -12,6 +12,7 @@ file                   written by
 ``condition.toml``     the harness, when the condition came as an object
 ``emulator.json``      the emulator at its end (:class:`~hil_shared.documents.EmulatorSummary`)
 ``dut_report.json``    the DUT at its exit (:class:`~hil_shared.documents.DutReport`), optional
+``dut.pid``            the harness: the DUT process's pid, for the emulator's starvation watch (realtime)
 ``result.json``        the harness, last (:class:`~hil_shared.documents.RunResult`)
 ``recording.mcap``     the emulator's recorder
 ``recording.rrd``      ``hil view`` / reports (rerun)
@@ -36,6 +37,7 @@ RUN_SPEC = "run_spec.json"
 CONDITION = "condition.toml"
 EMULATOR_SUMMARY = "emulator.json"
 DUT_REPORT = "dut_report.json"
+DUT_PID = "dut.pid"
 RESULT = "result.json"
 RECORDING = "recording.mcap"
 RERUN = "recording.rrd"
@@ -46,7 +48,7 @@ DUT_STDOUT = "dut.stdout"
 DUT_STDERR = "dut.stderr"
 
 #: every file name above, for tests and tools that list a run's contents
-FILE_NAMES = (SPEC, RUN_SPEC, CONDITION, EMULATOR_SUMMARY, DUT_REPORT, RESULT, RECORDING, RERUN,
+FILE_NAMES = (SPEC, RUN_SPEC, CONDITION, EMULATOR_SUMMARY, DUT_REPORT, DUT_PID, RESULT, RECORDING, RERUN,
               EMULATOR_STDOUT, EMULATOR_STDERR, DUT_STDOUT, DUT_STDERR)
 
 #: environment variables a DUT process is started with (besides the bus and the period, docs/dut.md)
@@ -76,6 +78,7 @@ class RunDir:
     condition = property(lambda self: self.path / CONDITION)
     emulator_summary = property(lambda self: self.path / EMULATOR_SUMMARY)
     dut_report = property(lambda self: self.path / DUT_REPORT)
+    dut_pid = property(lambda self: self.path / DUT_PID)
     result = property(lambda self: self.path / RESULT)
     recording = property(lambda self: self.path / RECORDING)
     rerun = property(lambda self: self.path / RERUN)

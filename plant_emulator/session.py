@@ -90,7 +90,8 @@ def _force_error(fe: dict, window_from_s: float) -> ForceError:
                       nonfinite=fe["nonfinite"], window_from_s=window_from_s)
 
 
-def summarize(prep: Prepared, log, out, link, plant, rt: dict | None, recording: dict | None) -> EmulatorSummary:
+def summarize(prep: Prepared, log, out, link, plant, rt: dict | None, recording: dict | None,
+              t0_ns: int | None = None, host: dict | None = None) -> EmulatorSummary:
     """The ``emulator.json`` document (see docs/emulator.md)."""
     s, cond = prep.settings, prep.condition
     k = log.steps_done
@@ -125,7 +126,8 @@ def summarize(prep: Prepared, log, out, link, plant, rt: dict | None, recording:
             overruns=metrics.count_overruns(lateness, period_ns) if realtime else 0,
             missed_commands=int(out.missed_commands),
             command_latency_us=metrics.latency_stats_us(log.latency_ns[:k]),
-            actuation_delay_steps=s.actuation_delay_steps, realtime_measures=rt),
+            actuation_delay_steps=s.actuation_delay_steps, realtime_measures=rt, t0_ns=t0_ns,
+            host=host),
         final_commands_V=dict(zip(("drive_V", "valve1_V", "valve2_V"), map(float, out.final_commands_V))),
         frames=link.frame_stats() if link is not None else None,
         actuators=plant.actuator_counters if plant is not None else None,
@@ -149,6 +151,9 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
     from plant_emulator.model.plant import Plant
 
     s, cond = prep.settings, prep.condition
+    early = _stopped_before_start(prep, stop_request)  # e.g. the DUT died while this process was importing
+    if early is not None:
+        return early
     # Build the plant once to compile/load the model, then the real one (fresh state and noise stream).
     warm = Plant(prep.params, s.period_s, cond.seed)
     warm.step(0.0, 0.0, 0.0, 0.0)
@@ -157,12 +162,15 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
             warm.set_actuator_fault(**fault.settings)
         except ConfigError as err:
             raise ConfigError(f"condition {cond.id}: fault at step {fault.step} {fault.settings}: {err}") from err
+    early = _stopped_before_start(prep, stop_request)  # the warm-up can take seconds on a loaded machine
+    if early is not None:
+        return early
     plant = Plant(prep.params, s.period_s, cond.seed)
     plant.reset(x_L0_m=float(cond.x_L_ref_m(np.zeros(1))[0]))
     log = StepLog(prep.n_steps, s.period_s)
     log.force_ref_N[:] = cond.force_ref_N(log.t_s)
     log.x_L_ref_m[:] = cond.x_L_ref_m(log.t_s)
-    recorder = rec_info = endpoint = link = rt = out = internal = None
+    recorder = rec_info = endpoint = link = rt = out = internal = watch = host = None
     t0 = time.perf_counter_ns()
     try:
         if s.record and prep.run_dir is not None:
@@ -192,8 +200,16 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
             import gc
             gc.collect()
             gc.freeze()  # fewer, shorter collections over the run's long-lived objects
+        pid_source = None
+        if s.mode == "realtime":
+            from plant_emulator.starvation import SchedWatch, read_dut_pid
+
+            watch = SchedWatch(prep.n_steps + 1, int(round(s.period_s * 1e9)))
+            if prep.run_dir is not None:
+                pid_file = rundir.RunDir(prep.run_dir).dut_pid
+                pid_source = lambda: read_dut_pid(pid_file)  # noqa: E731
         out = run_loop(plant, link, cond, s, log, recorder=recorder, t0_ns=t0, faults=prep.faults,
-                       stop_request=stop_request, progress=prep.progress)
+                       stop_request=stop_request, progress=prep.progress, watch=watch, dut_pid_source=pid_source)
     except BaseException as err:  # noqa: BLE001 - internal error: still tell the DUT, summarize, close
         internal = err
         tb = traceback.format_exc()
@@ -213,7 +229,12 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
             rt.restore()
         if endpoint is not None:
             endpoint.close()
-    summary = summarize(prep, log, out, link, plant, rt.as_dict() if rt is not None else None, rec_info)
+        if watch is not None:
+            watch.close()
+            k = log.steps_done
+            host = watch.judge(np.asarray(out.missed_steps if out is not None else [], dtype=np.int64),
+                               log.lateness_ns[: k + 2], out.stop_steps if out is not None else None)
+    summary = summarize(prep, log, out, link, plant, rt.as_dict() if rt is not None else None, rec_info, t0, host)
     if internal is not None:
         summary.error = {"code": "internal_error", "text": out.text, "traceback": out.events[-1].get("traceback")}
         summary.safe_stop = None
@@ -230,31 +251,41 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
     return (EXIT_OK if out.ok else EXIT_FAILED), summary
 
 
+def _stopped_before_start(prep: Prepared, stop_request) -> tuple[int, EmulatorSummary] | None:
+    """The run's end when a stop was asked before the plant and the bus are up (nothing ran, nothing recorded):
+    the same safe stop at step 0 the start-up handshake would make, without the seconds of model loading."""
+    if stop_request is None or stop_request.signame is None:
+        return None
+    from plant_emulator.loop import Outcome, StepLog
+
+    now = time.perf_counter_ns()
+    out = Outcome(ok=False, code=stop_request.code, text=stop_request.text, step=0, t_s=0.0, wall_start_ns=now,
+                  wall_end_ns=now)
+    out.events.append({"t_ns": 0, "kind": "safe_stop", "reason": out.code, "text": out.text, "step": 0, "t_s": 0.0,
+                       "before": "the plant and the bus were up"})
+    print(f"plant_emulator: safe stop before the run started: {out.code}: {out.text}", file=sys.stderr)
+    summary = summarize(prep, StepLog(prep.n_steps, prep.settings.period_s), out, None, None, None, None, now)
+    return EXIT_FAILED, summary
+
+
 class _stop_on_signals:
-    """SIGTERM (and SIGINT) during the run request a safe stop (Reason operator_stop); summary written."""
+    """SIGTERM and SIGINT (Reason operator_stop) and the harness's DUT-exited signal (Reason dut_exited) during
+    the run request a safe stop; the summary is written (:mod:`plant_emulator.stop_request`)."""
 
     def __init__(self, request) -> None:
         self.request = request
         self._old: dict = {}
 
     def __enter__(self):
-        import signal
-        import threading
+        from plant_emulator.stop_request import arm
 
-        if threading.current_thread() is not threading.main_thread():
-            return self
-
-        def handler(signum, frame):
-            self.request.request(signal.Signals(signum).name)
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            self._old[sig] = signal.signal(sig, handler)
+        self._old = arm(self.request)
         return self
 
     def __exit__(self, *exc):
-        import signal
+        from plant_emulator.stop_request import disarm
 
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
+        disarm(self._old)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -341,9 +372,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _failure_summary(run_dir, "operator_stop", "interrupted before the run started", t_start)
         return EXIT_INTERRUPTED
-    from plant_emulator.loop import StopRequest
+    from plant_emulator.stop_request import PROCESS_REQUEST, StopRequest, armed_early
 
-    stop_request = StopRequest()
+    # ``python -m plant_emulator`` armed the signals before its imports: keep what arrived since
+    stop_request = PROCESS_REQUEST if armed_early() else StopRequest()
     try:
         with _stop_on_signals(stop_request):
             code, summary = run(prep, stop_request)

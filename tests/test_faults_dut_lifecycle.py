@@ -62,7 +62,7 @@ def test_dut_exits_mid_run_is_named_with_exit_code_time_and_step(tmp_path):
     assert r["dut"]["exit_code"] == 3
     _assert_safe_state(r)
     assert r["safe_stop"]["step"] == BAD_AT
-    assert r["safe_stop"]["reason"] in ("heartbeat_timeout", "command_timeout")
+    assert r["safe_stop"]["reason"] == "dut_exited"  # the runner saw the exit and told the emulator
     assert r["failure"]["wall_s"] > 0
     _assert_recording_intact(r, BAD_AT - 1)
 

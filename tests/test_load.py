@@ -26,10 +26,8 @@ that nothing else in the harness fails a good run under load.
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -41,28 +39,16 @@ from hil.campaign.engine import default_jobs
 from hil.spec import request_from_kwargs
 from hil_shared.recording import read_recording
 
+sys.path.insert(0, str(Path(__file__).parent))
+from cpu_hogs import cpu_hogs  # noqa: E402
+
 HOGS = 4
 DURATION_S = 1.5
 RUNS = (("table1-1", "pid"), ("table2-2", "vlpl"))
 CAMPAIGN = (("table2-1", "pid"), ("table2-1", "pl"))
 #: liveness bounds for a loaded machine (see the module docstring); lockstep figures do not depend on them
 PATIENT = dict(heartbeat_timeout_s=30.0, lockstep_timeout_s=30.0, startup_timeout_s=120.0)
-#: a busy loop that ends when its parent (the test) is gone
-HOG = "import os\nparent = os.getppid()\nwhile os.getppid() == parent:\n    pass\n"
 COMMANDS = ("drive_V", "valve1_V", "valve2_V")
-
-
-@contextmanager
-def cpu_hogs(n: int):
-    """``n`` busy processes for the duration of the block; always stopped."""
-    procs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(n)]
-    try:
-        yield procs
-    finally:
-        for p in procs:
-            p.kill()
-        for p in procs:
-            p.wait()
 
 
 def _lockstep_runs(out: Path) -> dict:

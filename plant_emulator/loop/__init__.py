@@ -51,19 +51,23 @@ class _Run(Lockstep, Realtime, StartAndEnd, StepMachinery):
 
 def run_loop(plant, link: PlantLink, condition, settings: RunSettings, log: StepLog, *, recorder=None,
              clock_ns=time.perf_counter_ns, t0_ns: int = 0, faults: FaultSchedule | None = None,
-             stop_request: StopRequest | None = None, progress: bool = False) -> Outcome:
+             stop_request: StopRequest | None = None, progress: bool = False, watch=None,
+             dut_pid_source=None) -> Outcome:
     """Play one run; returns how it ended (``log`` holds the per-step data).
 
     ``settings``: the run's (mode, period, timeouts, actuation delay).  ``faults``:
     the validated schedule (:func:`hil_shared.faults.parse_faults`).  ``stop_request``: set
     it (from a signal handler) to end the run with a safe stop, Reason operator_stop.
-    ``progress``: print JSON progress lines on stdout.
+    ``progress``: print JSON progress lines on stdout.  ``watch`` (realtime): a
+    :class:`~plant_emulator.starvation.SchedWatch` sampled every tick, attached at the ready heartbeat to the
+    pid ``dut_pid_source()`` returns.
     """
     out = Outcome()
     run = _Run(plant, link, condition, settings, log, recorder, out, clock_ns, t0_ns, faults or FaultSchedule(),
                progress)
     if stop_request is not None:
         run.stop_request = stop_request
+    run.watch, run.dut_pid_source = watch, dut_pid_source
     link.on_event = run.event
     out.wall_start_ns = clock_ns()
     if run.injector is not None:

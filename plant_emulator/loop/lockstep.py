@@ -8,6 +8,9 @@ from .records import Stop
 
 __all__ = ["Lockstep"]
 
+#: the longest one blocking wait for an answer lasts before the loop looks at its stop request again
+WAIT_SLICE_NS = 20_000_000
+
 
 class Lockstep:
     """The lockstep step loop (a mixin over :class:`~.machinery.StepMachinery`)."""
@@ -49,8 +52,8 @@ class Lockstep:
                                 f"no DutCommand answering step {n} within {self.s.lockstep_timeout_s} s")
                 if now < spin_until:
                     msg = recv(0.0)
-                else:
-                    msg = recv(min(deadline - now, hb_ns) * 1e-9)
+                else:  # bounded, so that a stop request (the DUT died) is seen within WAIT_SLICE_NS
+                    msg = recv(min(deadline - now, hb_ns, WAIT_SLICE_NS) * 1e-9)
                 if msg is not None:
                     handle(msg)
                 self.check_dut(now)  # a fault heartbeat or a stop request ends the wait at once

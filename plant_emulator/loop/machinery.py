@@ -62,6 +62,10 @@ class StepMachinery:
         self.i_p2 = names.index("p2_Pa")
         self.stop_request = StopRequest()
         self.pending_command = -1
+        #: realtime: the DUT's and the loop's CPU figures per tick (:class:`plant_emulator.starvation.SchedWatch`)
+        self.watch = None
+        #: ``f() -> pid | None``: the DUT's pid as the harness tells it (the watch is attached at the ready heartbeat)
+        self.dut_pid_source = None
 
     # -------------------------------------------------------------- helpers
     def now(self) -> int:
@@ -86,7 +90,7 @@ class StepMachinery:
 
     def check_dut(self, now: int) -> None:
         if self.stop_request.signame is not None:
-            raise OperatorStop(self.stop_request.signame)
+            raise OperatorStop(self.stop_request)
         link = self.link
         if link.hb_state == link.DUT_STATE["fault"]:
             raise Stop("dut_fault", f"DUT heartbeat reports state fault (FaultCode {link.hb_fault_code})")

@@ -22,9 +22,10 @@ class StartAndEnd:
         while True:
             now = self.clock()
             if self.stop_request.signame is not None:
-                raise OperatorStop(self.stop_request.signame)
+                raise OperatorStop(self.stop_request)
             if link.hb_state in ready:
                 self.event("dut_ready", {"dut_state": link.hb_state, "after_s": (now - self.t0) * 1e-9})
+                self.attach_watch()
                 return
             if link.hb_state == link.DUT_STATE["fault"]:
                 raise Stop("dut_fault", f"DUT reported fault (FaultCode {link.hb_fault_code}) during start-up")
@@ -35,6 +36,18 @@ class StartAndEnd:
                 link.send_status("idle", 0)
                 next_status = now + STATUS_PERIOD_NS
             link.recv_one(max(0.0, min(next_status, deadline) - now) * 1e-9)
+
+    def attach_watch(self) -> None:
+        """Point the starvation watch at the DUT's process, whose pid the harness wrote before the DUT could
+        be ready; without a pid the watch still measures the loop thread and says what is missing."""
+        watch = self.watch
+        if watch is None:
+            return
+        pid = self.dut_pid_source() if self.dut_pid_source is not None else None
+        if pid is None:
+            watch.problem = "the harness gave no DUT pid (dut.pid): the DUT's CPU figures were not measured"
+        else:
+            watch.attach(pid)
 
     def safe_stop(self, stop: Stop, step: int) -> None:
         """Drive 0 V, valves 0 V (closed); tell the DUT; integrate a short tail; record why."""
@@ -74,6 +87,8 @@ class StartAndEnd:
             time.sleep(END_SPACING_S)
             link.drain()
             link.send_status("safe_stop", step, reason)
+            if self.watch is not None:
+                self.watch.sample_after()
 
     def finish(self) -> None:
         self.record_command()

@@ -24,6 +24,7 @@ class Realtime:
         misses = 0
         limit = int(self.s.command_timeout_periods)
         n_steps = self.n
+        watch = self.watch
         planned, actual = sched.wait()
         log.planned_ns[0] = planned - t0
         log.lateness_ns[0] = actual - planned
@@ -31,6 +32,8 @@ class Realtime:
             rec.tick(0, planned - t0, actual - t0, actual - planned, actual - planned > self.period_ns)
         self.apply_faults(0)
         self.sample(0)
+        if watch is not None:
+            watch.sample(0)
         for n in range(n_steps):
             planned, actual = sched.wait()  # tick n + 1
             link.drain()
@@ -44,8 +47,15 @@ class Realtime:
                 self.out.fault_suppressed_steps += 1
             else:
                 self.out.missed_commands += 1
+                self.out.missed_steps.append(n)
                 misses += 1
                 if misses >= limit:
+                    self.out.stop_steps = range(n - misses + 1, n + 1)
+                    log.lateness_ns[n + 1] = late  # the stopping tick's figures, for the starvation judgement
+                    if watch is not None:
+                        watch.sample(n + 1)
+                        watch.end_of_steps()
+                        watch.settle(n + 1)
                     raise Stop("command_timeout", f"no DutCommand answering steps {n - misses + 1}..{n} "
                                                    f"({misses} periods >= command_timeout_periods = {limit})")
             self.out.final_commands_V = held
@@ -59,3 +69,7 @@ class Realtime:
                 self.apply_faults(m)
                 self.sample(m)
             self.periodic(m)
+            if watch is not None:  # after the step's frames went out: who had the CPU (plant_emulator.starvation)
+                watch.sample(m)
+        if watch is not None:
+            watch.end_of_steps()

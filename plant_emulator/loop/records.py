@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from plant_emulator.stop_request import StopRequest
+
 import numpy as np
 
 __all__ = ["StepLog", "Outcome", "Stop", "OperatorStop", "StopRequest", "STATUS_PERIOD_NS", "PROGRESS_PERIOD_NS",
@@ -64,6 +66,9 @@ class Outcome:
     fault_suppressed_steps: int = 0  # steps whose ForceSetpoint an injected bus fault kept from the DUT
     #: at a safe stop: whether DUT heartbeats were still arriving (alive but wrong, vs. hung or gone)
     dut_alive: bool | None = None
+    #: realtime: every step whose answer missed its tick, and the run of them that made a command-timeout stop
+    missed_steps: list = field(default_factory=list)
+    stop_steps: range | None = None
 
 
 class Stop(Exception):
@@ -76,23 +81,11 @@ class Stop(Exception):
 
 
 class OperatorStop(Stop):
-    """An operator asked the run to stop (SIGTERM/SIGINT): a safe stop with Reason operator_stop."""
+    """A stop asked from outside the loop: by an operator (SIGTERM/SIGINT, Reason ``operator_stop``) or by the
+    harness that saw the DUT process end (Reason ``dut_exited``); see :mod:`plant_emulator.stop_request`."""
 
-    def __init__(self, signame: str) -> None:
-        super().__init__("operator_stop", f"stopped by {signame}")
-
-
-class StopRequest:
-    """Set from a signal handler (``request(name)``), checked by the loop at every step and wait.
-
-    A handler that raised instead could be swallowed by a library's broad
-    ``except Exception`` (e.g. inside a frame decode) and lose a frame.
-    """
-
-    __slots__ = ("signame",)
-
-    def __init__(self) -> None:
-        self.signame: str | None = None
-
-    def request(self, signame: str) -> None:
-        self.signame = signame
+    def __init__(self, request: "StopRequest | str") -> None:
+        if isinstance(request, str):
+            super().__init__("operator_stop", f"stopped by {request}")
+        else:
+            super().__init__(request.code, request.text)

@@ -1,0 +1,421 @@
+"""Was the host starving the run?  Who had the CPU around each missed deadline (realtime mode).
+
+A realtime miss (no ``DutCommand`` answering step n by tick n+1) is the firmware's only when the firmware
+could have answered: its process had a CPU and spent the period computing, or idled of its own accord.  A
+miss while the DUT's process was *waiting for a CPU* (runnable, not running: another task held its core),
+or while the emulator itself was held off its CPU, is the host's: the run says so (``host_overloaded``)
+instead of failing the firmware.
+
+What is measured, every tick (after the tick's frames went out, so off the critical path):
+
+* the DUT's cumulative run-queue wait, summed over its threads, from ``/proc/PID/task/TID/schedstat``
+  (field 2, ``run_delay``, ns; one ``pread`` per thread on a file kept open), and its CPU time from its
+  process CPU clock (``clock_gettime`` on the pid's CPUCLOCK_SCHED clock: exact, where schedstat's
+  ``sum_exec_runtime`` of a running task lags by up to a scheduler tick, 4 ms here);
+* the emulator loop thread's own run-queue wait (``/proc/thread-self/schedstat``) and CPU time
+  (``time.thread_time_ns``, exact where schedstat's lags by up to a scheduler tick).
+
+The kernel credits a wait to ``run_delay`` only when the task finally gets the CPU: a DUT still queued at
+tick n+1 shows nothing yet.  So a miss's DUT wait is read with lookahead: the wait credited from the window's
+start to any later sample c, less the time from the window's end to c (waits credited after the window
+can lie after it by at most that much), is a lower bound of the wait that overlapped the window (or led
+into it); its largest value over the next :data:`LOOKAHEAD_TICKS` ticks counts.  When misses stop the run,
+the DUT is sampled every :data:`SETTLE_STEP_S` for up to :data:`SETTLE_S` more, until it has run again
+(:meth:`SchedWatch.settle`), so that a wait still under way at the stop is credited and read.
+
+Around each missed step n the window is ticks ``n - 1 .. n + 1`` (:data:`WINDOW_TICKS` periods: the step's
+own period and the one before, since a DUT starved there answers late here).  A miss is **the host's** when
+it belongs to a run of consecutive misses (an episode) of which one is, and one is when
+the DUT waited for a CPU at least :data:`HOST_WAIT_FRACTION` of a period around it, or the emulator did, or
+the emulator started a tick at least that late while it was not busy (its CPU time in the window below
+:data:`BUSY_FRACTION` of it: it was held off the CPU, e.g. by a hypervisor's steal, which no run-queue
+figure shows).  An emulator late because it was *working* (draining a DUT's flood of frames) does not
+excuse the DUT, and a DUT that computed through the window without waiting is the firmware's miss.  Involuntary context switches of the DUT (``nonvoluntary_ctxt_switches`` of
+``/proc/PID/status``) are counted over the run, at its start and end.
+
+The DUT's pid comes from the harness (``dut.pid`` in the run directory, :func:`read_dut_pid`); the harness
+checks that the pid watched is the one it started before it trusts any of this.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+__all__ = ["SchedWatch", "read_dut_pid", "HOST_WAIT_FRACTION", "BUSY_FRACTION", "WINDOW_TICKS"]
+
+#: run-queue wait (or tick lateness) over a miss's window, as a fraction of one period, that makes it the host's
+HOST_WAIT_FRACTION = 0.5
+#: the emulator counts as busy (late by its own work) when its CPU time covers this much of the window
+BUSY_FRACTION = 0.9
+#: periods in a miss's window: the missed step's own and the one before it
+WINDOW_TICKS = 2
+#: the most misses listed one by one in the summary (the counts cover all of them)
+MAX_LISTED = 20
+#: how far past a miss's window the DUT's credited wait is read (module docstring)
+LOOKAHEAD_TICKS = 50
+#: after a stop for misses: sample the DUT this often, this long at most, until it has run again
+SETTLE_STEP_S = 0.00025
+SETTLE_S = 0.05
+#: how often (ticks) the DUT's thread list is read again (threads started later are watched from then on)
+RESCAN_TICKS = 1000
+
+
+def read_dut_pid(path) -> int | None:
+    """The DUT's pid as the harness wrote it (a decimal number), None if the file is missing or malformed."""
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read(32).decode("ascii", "replace").strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() and 0 < int(text) < 2 ** 31 else None
+
+
+def _open_softirq_threads() -> list[int]:
+    """Open the schedstat files of the kernel's per-CPU softirq threads (``ksoftirqd/N``): when the network
+    receive work is deferred to them, a frame waits as long as they wait for a CPU."""
+    fds = []
+    try:
+        names = os.listdir("/proc")
+    except OSError:
+        return fds
+    for name in names:
+        if not name.isdigit() or int(name) > 4096:  # kernel threads start early: low pids
+            continue
+        try:
+            with open(f"/proc/{name}/comm", "rb") as fh:
+                if not fh.read(32).startswith(b"ksoftirqd/"):
+                    continue
+            fds.append(os.open(f"/proc/{name}/schedstat", os.O_RDONLY))
+        except OSError:
+            continue
+    return fds
+
+
+def _schedstat(fd: int) -> tuple[int, int]:
+    """``(cpu_ns, wait_ns)`` from an open schedstat file."""
+    fields = os.pread(fd, 96, 0).split()
+    return int(fields[0]), int(fields[1])
+
+
+def _nonvoluntary_switches(pid: int) -> int | None:
+    """The sum of ``nonvoluntary_ctxt_switches`` over the process's threads (None once it is gone)."""
+    total = 0
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return None
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/status", "rb") as fh:
+                for line in fh:
+                    if line.startswith(b"nonvoluntary_ctxt_switches:"):
+                        total += int(line.split()[1])
+                        break
+        except (OSError, ValueError, IndexError):
+            continue
+    return total
+
+
+class SchedWatch:
+    """Per-tick CPU time and run-queue wait of the DUT's process and of the emulator's loop thread.
+
+    ``ticks`` is the run's tick count + 1; :meth:`attach` the DUT (by pid) once it is known; :meth:`sample`
+    at every tick; :meth:`judge` after the run.  Nothing here raises for a DUT that is gone or a /proc
+    that is not there: the figures then say what is missing.
+    """
+
+    def __init__(self, ticks: int, period_ns: int) -> None:
+        self.period_ns = int(period_ns)
+        self.dut_cpu = np.full(ticks, -1, dtype=np.int64)
+        self.dut_wait = np.full(ticks, -1, dtype=np.int64)
+        self.emu_cpu = np.full(ticks, -1, dtype=np.int64)
+        self.emu_wait = np.full(ticks, -1, dtype=np.int64)
+        self.t_ns = np.full(ticks, -1, dtype=np.int64)
+        #: the run-queue wait of the kernel's softirq threads (ksoftirqd/N), summed: frames wait with them
+        self.kernel_wait = np.full(ticks, -1, dtype=np.int64)
+        self._kernel_fds = _open_softirq_threads()
+        #: the DUT's figures after the steps: ``[(t_ns, cpu_ns, wait_ns), ...]``
+        self.after: list[tuple[int, int, int]] = []
+        self._dut_clock: int | None = None
+        #: the DUT may run on the (single) CPU the loop is pinned to: its wait there less the loop's own CPU
+        #: time is what the host took
+        self.shares_loop_cpu = False
+        self.pid: int | None = None
+        self.problem: str | None = None
+        self._dut_fds: dict[str, int] = {}
+        self._next_rescan = 0
+        self._switches_start: int | None = None
+        self._switches_end: int | None = None
+        try:
+            self._emu_fd: int | None = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError as err:
+            self._emu_fd = None
+            self.problem = f"no /proc/thread-self/schedstat: {err.strerror}"
+
+    # -- attaching and sampling ----------------------------------------------------------------------
+    def attach(self, pid: int) -> bool:
+        """Watch the DUT process ``pid``; False (and :attr:`problem` says why) if its schedstat is unreadable."""
+        self.pid = int(pid)
+        self._dut_clock = ((~self.pid) << 3) | 2  # the kernel's MAKE_PROCESS_CPUCLOCK(pid, CPUCLOCK_SCHED)
+        try:
+            time.clock_gettime_ns(self._dut_clock)
+        except OSError:
+            self._dut_clock = None
+        try:  # a DUT on the loop's own CPU waits while the loop runs: that is the rig, not the host
+            self.shares_loop_cpu = bool(os.sched_getaffinity(self.pid) & os.sched_getaffinity(0))
+            self.shares_loop_cpu = self.shares_loop_cpu and len(os.sched_getaffinity(0)) == 1
+        except OSError:
+            self.shares_loop_cpu = False
+        self._rescan()
+        if not self._dut_fds:
+            self.problem = f"cannot read /proc/{pid}/task/*/schedstat (the DUT's process is gone or hidden)"
+            return False
+        self._switches_start = _nonvoluntary_switches(self.pid)
+        return True
+
+    def _rescan(self) -> None:
+        try:
+            tids = set(os.listdir(f"/proc/{self.pid}/task"))
+        except OSError:
+            tids = set()
+        for tid in list(self._dut_fds):
+            if tid not in tids:
+                os.close(self._dut_fds.pop(tid))
+        for tid in tids - set(self._dut_fds):
+            try:
+                self._dut_fds[tid] = os.open(f"/proc/{self.pid}/task/{tid}/schedstat", os.O_RDONLY)
+            except OSError:
+                continue
+
+    def sample(self, tick: int) -> None:
+        """Record the cumulative figures at ``tick`` (a few microseconds: one ``pread`` per watched thread)."""
+        self.t_ns[tick] = time.perf_counter_ns()
+        self.emu_cpu[tick] = time.thread_time_ns()
+        if self._kernel_fds:
+            wait = 0
+            for fd in self._kernel_fds:
+                wait += _schedstat(fd)[1]
+            self.kernel_wait[tick] = wait
+        if self._emu_fd is not None:
+            self.emu_wait[tick] = _schedstat(self._emu_fd)[1]
+        if not self._dut_fds:
+            return
+        if tick >= self._next_rescan:
+            self._next_rescan = tick + RESCAN_TICKS
+            self._rescan()
+        figures = self._dut_figures()
+        if figures is not None:
+            self.dut_cpu[tick], self.dut_wait[tick] = figures
+
+    def _dut_figures(self) -> tuple[int, int] | None:
+        """The DUT's CPU time and run-queue wait summed over its threads (None once none can be read)."""
+        cpu = wait = 0
+        read = False
+        for fd in self._dut_fds.values():
+            try:
+                c, w = _schedstat(fd)
+            except (OSError, ValueError, IndexError):  # a thread that ended keeps its last figures out
+                continue
+            cpu += c
+            wait += w
+            read = True
+        if not read:
+            return None
+        if self._dut_clock is not None:
+            try:
+                cpu = time.clock_gettime_ns(self._dut_clock)
+            except OSError:
+                self._dut_clock = None
+        return cpu, wait
+
+    def settle(self, tick: int) -> None:
+        """After a stop for misses at ``tick``: sample the DUT densely until it has run again (its credited
+        wait grew, or it computed for another :data:`SETTLE_STEP_S`), :data:`SETTLE_S` at most."""
+        if not self._dut_fds or self.dut_wait[tick] < 0:
+            return
+        w0, c0 = self.dut_wait[tick], self.dut_cpu[tick]
+        deadline = time.perf_counter_ns() + int(SETTLE_S * 1e9)
+        while time.perf_counter_ns() < deadline:
+            time.sleep(SETTLE_STEP_S)
+            figures = self._dut_figures()
+            if figures is None:
+                return
+            self.after.append((time.perf_counter_ns(), *figures))
+            if figures[1] > w0 or figures[0] - c0 > SETTLE_STEP_S * 1e9:
+                return
+
+    def sample_after(self) -> None:
+        """The DUT's figures after the steps (during the safe stop's goodbye frames and at the end), for waits
+        the kernel credits only once a starved DUT runs again."""
+        if self._dut_fds:
+            figures = self._dut_figures()
+            if figures is not None:
+                self.after.append((time.perf_counter_ns(), *figures))
+
+    def end_of_steps(self) -> None:
+        """The run's steps are over (finished or stopped): the DUT's involuntary switches at the end (it may
+        exit at the plant's next status frame)."""
+        if self.pid is not None and self._switches_end is None:
+            self._switches_end = _nonvoluntary_switches(self.pid)
+
+    def close(self) -> None:
+        """Read the involuntary switches at the end; close every file; safe twice."""
+        self.sample_after()
+        self.end_of_steps()
+        for fd in self._dut_fds.values():
+            os.close(fd)
+        self._dut_fds = {}
+        if self._emu_fd is not None:
+            os.close(self._emu_fd)
+            self._emu_fd = None
+        for fd in self._kernel_fds:
+            os.close(fd)
+        self._kernel_fds = []
+
+    # -- judging ---------------------------------------------------------------------------------------
+    def judge(self, missed_steps: np.ndarray, lateness_ns: np.ndarray, stop_steps: range | None) -> dict:
+        """The ``timing.host`` figures: every miss of ``missed_steps`` judged by its window (module docstring).
+
+        ``lateness_ns`` is the tick lateness (ticks 0..n); ``stop_steps`` the run of misses that made a
+        command-timeout safe stop (None: the run did not stop for misses).
+        """
+        p = self.period_ns
+        limit = HOST_WAIT_FRACTION * p
+        listed, host, dut_waiting, emu_held, kernel_held = [], 0, 0, 0, 0
+        host_steps = set()
+        last = len(lateness_ns) - 1
+        for n in (int(x) for x in missed_steps):
+            a, b = max(0, n + 1 - WINDOW_TICKS), min(last, n + 1)
+            fig = {"step": n}
+            dw = self._wait_around(self.dut_wait, a, b)
+            kw = self._wait_around(self.kernel_wait, a, b)
+            dc = _delta(self.dut_cpu, a, b)
+            ew = _delta(self.emu_wait, a, b)
+            ec = _delta(self.emu_cpu, a, b)
+            late = np.nanmax(lateness_ns[a:b + 1]) if b >= a else np.nan
+            late = None if late != late else float(late)
+            window = (b - a) * p
+            if self.shares_loop_cpu and dw is not None and ec is not None:
+                dw = max(0, dw - ec)
+            waiting = dw is not None and dw >= limit
+            idle = dc is not None and dc < BUSY_FRACTION * window  # the DUT was not computing through it
+            frames_held = idle and kw is not None and kw >= limit
+            held = (ew is not None and ew >= limit) or (
+                late is not None and late >= limit and (ec is None or ec < BUSY_FRACTION * window))
+            fig.update(dut_wait_us=_us(dw), dut_cpu_us=_us(dc), emulator_wait_us=_us(ew),
+                       emulator_cpu_us=_us(ec), emulator_late_us=_us(late), softirq_wait_us=_us(kw),
+                       cause="host" if (waiting or held or frames_held) else "dut")
+            if waiting or held or frames_held:
+                host += 1
+                host_steps.add(n)
+                dut_waiting += bool(waiting)
+                emu_held += bool(held)
+                kernel_held += bool(frames_held)
+            if len(listed) < MAX_LISTED:
+                listed.append(fig)
+        host = _spread_over_episodes(host_steps, [int(x) for x in missed_steps])
+        for f in listed:
+            if f["cause"] == "dut" and f["step"] in host_steps:
+                f["cause"] = "host_episode"  # no evidence of its own: in an episode the host began
+        stop = None
+        if stop_steps is not None:
+            steps = list(stop_steps)
+            stop = {"steps": [steps[0], steps[-1]] if steps else [],
+                    "host_misses": sum(1 for s in steps if s in host_steps),
+                    "cause": "host" if any(s in host_steps for s in steps) else "dut"}
+            listed += [f for f in self._figures_of(steps, lateness_ns) if f["step"] not in
+                       {x["step"] for x in listed}]
+        overruns, host_overruns = self._overruns(lateness_ns)
+        return {
+            "measured": self.pid is not None and self.problem is None, "problem": self.problem, "dut_pid": self.pid,
+            "misses": int(len(missed_steps)), "host_misses": host, "dut_waiting_misses": dut_waiting,
+            "emulator_held_misses": emu_held, "softirq_held_misses": kernel_held, "stop": stop, "overruns": overruns, "host_overruns": host_overruns,
+            "dut_wait_total_us": _us(self._dut_total(2, self.dut_wait)),
+            "dut_cpu_total_us": _us(self._dut_total(1, self.dut_cpu)),
+            "emulator_wait_total_us": _us(_span(self.emu_wait)),
+            "dut_involuntary_switches": (self._switches_end - self._switches_start
+                                         if self._switches_end is not None and self._switches_start is not None
+                                         else None),
+            "rule": {"host_wait_fraction": HOST_WAIT_FRACTION, "busy_fraction": BUSY_FRACTION,
+                     "window_periods": WINDOW_TICKS, "lookahead_periods": LOOKAHEAD_TICKS},
+            "listed": listed,
+        }
+
+    def _dut_total(self, field: int, series: np.ndarray) -> int | None:
+        """From the first tick sampled to the last sample, the after-run ones included."""
+        idx = np.flatnonzero(series >= 0)
+        if not idx.size:
+            return None
+        last = self.after[-1][field] if self.after else int(series[idx[-1]])
+        return int(last - series[idx[0]])
+
+    def _overruns(self, lateness_ns: np.ndarray) -> tuple[int, int]:
+        """``(overruns, the host's)``: ticks more than a period late, and those the emulator was held off its CPU
+        for (its run-queue wait since the tick before at least :data:`HOST_WAIT_FRACTION` of a period, or its
+        CPU time there below :data:`BUSY_FRACTION` of the time that passed)."""
+        p = self.period_ns
+        late = np.nan_to_num(np.asarray(lateness_ns, dtype=float), nan=0.0)
+        ticks = np.flatnonzero(late > p)
+        host = 0
+        for i in ticks[ticks >= 1]:
+            if min(self.t_ns[i], self.t_ns[i - 1], self.emu_cpu[i - 1]) < 0:
+                continue
+            wait = _delta(self.emu_wait, i - 1, i)
+            busy = (self.emu_cpu[i] - self.emu_cpu[i - 1]) >= BUSY_FRACTION * (self.t_ns[i] - self.t_ns[i - 1])
+            host += bool((wait is not None and wait >= HOST_WAIT_FRACTION * p) or not busy)
+        return int(ticks.size), host
+
+    def _wait_around(self, w: np.ndarray, a: int, b: int) -> int | None:
+        """A lower bound of the run-queue wait (series ``w``) that overlapped ticks ``a .. b`` (module
+        docstring); the DUT's after-run samples count for the DUT's series."""
+        t = self.t_ns
+        if w[a] < 0 or t[b] < 0:
+            return None
+        end = min(len(w) - 1, b + LOOKAHEAD_TICKS)
+        c = np.arange(b, end + 1)
+        c = c[w[c] >= 0]
+        bounds = (w[c] - w[a]) - (t[c] - t[b])
+        best = int(bounds.max()) if bounds.size else 0
+        for t_c, _, w_c in (self.after if w is self.dut_wait else ()):
+            best = max(best, int((w_c - w[a]) - (t_c - t[b])))
+        return max(best, 0)
+
+    def _figures_of(self, steps, lateness_ns) -> list[dict]:
+        """The figures of the stopping run's misses (so the summary always shows why the run stopped)."""
+        return [f for f in self.judge(np.asarray(steps), lateness_ns, None)["listed"]]
+
+
+def _spread_over_episodes(host_steps: set, missed: list[int]) -> int:
+    """How many misses are the host's once each run of consecutive misses (an episode: a DUT that lost its
+    CPU answers the steps after it late too) counts as the host's if any miss in it was; ``host_steps`` gets
+    them all."""
+    total, episode = 0, []
+    for n in sorted(missed) + [None]:
+        if episode and (n is None or n != episode[-1] + 1):
+            if any(m in host_steps for m in episode):
+                host_steps.update(episode)
+                total += len(episode)
+            episode = []
+        if n is not None:
+            episode.append(n)
+    return total
+
+
+def _delta(series: np.ndarray, a: int, b: int) -> int | None:
+    """``series[b] - series[a]`` when both ticks were sampled (else None)."""
+    if a < 0 or b >= len(series) or series[a] < 0 or series[b] < 0:
+        return None
+    return int(series[b] - series[a])
+
+
+def _span(series: np.ndarray) -> int | None:
+    """From the first sampled tick to the last (None: never sampled)."""
+    idx = np.flatnonzero(series >= 0)
+    return int(series[idx[-1]] - series[idx[0]]) if idx.size else None
+
+
+def _us(ns) -> float | None:
+    return None if ns is None else round(ns * 1e-3, 1)
