@@ -2,16 +2,19 @@
 
 Runs, one after the other on a fresh udp_multicast bus each:
 
-1. the emulator, realtime at 1 kHz for 20 s, recording on, against a DUT
-   process (``benchmarks/bench_dut.py``, blocking; ``--dut reference`` for the
-   reference PID DUT);
+1. a realtime run at 1 kHz for 20 s through ``hil.run`` (so the emulator's loop
+   and the DUT are placed and scheduled as in any realtime run, ``hil.placement``),
+   recording on, against the reference PID firmware (``--dut-wait``: its waiting
+   strategy; ``--dut bench`` for the answering-only ``benchmarks/bench_dut.py``);
 2. the same with recording off;
 3. ``cyclictest`` (package rt-tests) for the same time at the same period,
    priority (SCHED_FIFO 10), CPU and with mlockall, as the machine's own
    baseline for wake-up latency.
 
 and prints the lateness percentiles (p50, p99, p99.9, max, us), overruns
-(ticks more than one period late) and missed commands side by side.  The
+(ticks more than one period late), missed commands and how many of them the host
+caused (``timing.host``) side by side.  Each measurement is preceded by the load
+average and a CPU probe (a Python loop of 2 million additions), printed beside it.  The
 emulator's lateness is ``actual - planned`` start of every tick on
 ``time.perf_counter_ns``; cyclictest's is its wake-up latency.  If cyclictest
 is not installed the benchmark says so and prints the emulator's figures.
@@ -20,14 +23,14 @@ With ``--repeat N`` the three measurements run N times (interleaved, so
 the machine's load hits all three alike) and the table shows each figure's
 median over the N rounds.  Below it, one line per round puts the emulator's
 p99 and overruns (recording on and off) beside cyclictest's of the same round,
-with the round's load average and whether the round meets the target (recording
-on: 0 overruns where cyclictest had 0, p99 <= cyclictest's p99).
+with the loads and probes, and whether the round meets the target (recording
+on: 0 overruns where cyclictest had at most 1, p99 <= cyclictest's p99).
 
 ``--period-us 500`` measures at 2 kHz instead (emulator and cyclictest alike).
 ``--quick``: 3 s per measurement, one round (about 15 s).
 
-Usage: ``python benchmarks/realtime_jitter.py [--duration 20] [--dut bench|reference] [--repeat 1]
-[--period-us 1000] [--quick]``.
+Usage: ``python benchmarks/realtime_jitter.py [--duration 20] [--dut reference|bench]
+[--dut-wait deadline|select|poll] [--repeat 1] [--period-us 1000] [--quick]``.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -47,36 +51,38 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 
 
-def realtime_run(duration_s: float, record: bool, dut: str, cpu: str, period_us: int = 1000) -> dict:
-    from hil_shared.bus import BusConfig
+def cpu_probe_s() -> float:
+    """Seconds a plain Python loop of 2 million additions takes here now (about 0.12 s on a quiet core)."""
+    t = time.perf_counter()
+    x = 0
+    for i in range(2_000_000):
+        x += i
+    return time.perf_counter() - t
 
-    bus = BusConfig().resolved()
-    env = dict(os.environ)
-    env.update(bus.to_env())
-    env["HIL_PERIOD_S"] = repr(period_us * 1e-6)  # both processes: the emulator and the DUT read it
-    if dut == "reference":
-        dut_cmd = [sys.executable, "-m", "dut_adapters.reference", "--controller", "pid"]
-    else:
-        dut_cmd = [sys.executable, str(HERE / "bench_dut.py")]
+
+def dut_argv(dut: str, wait: str) -> list[str] | str:
+    """The DUT of a round: the reference PID firmware with one waiting strategy, or the answering-only
+    bench DUT.  Either runs as a DUT process that the harness places (``hil.placement``)."""
+    if dut == "bench":
+        return [sys.executable, str(HERE / "bench_dut.py")]
+    argv = [sys.executable, "-m", "dut_adapters.reference", "--controller", "pid"]
+    return argv + {"select": ["--select-timeout-s", "0.0002"], "deadline": ["--select-timeout-s", "0.02"],
+                   "poll": ["--poll"]}[wait]
+
+
+def realtime_run(duration_s: float, record: bool, dut: str, wait: str, cpu: str, period_us: int = 1000) -> dict:
+    """One realtime run through ``hil.run`` (the harness's placement of the emulator's loop and the DUT);
+    returns the emulator's summary with the run's placement and host figures beside it."""
+    import hil
+
     with tempfile.TemporaryDirectory(prefix="rt-jitter-") as tmp:
-        run_dir = Path(tmp) / "run"
-        cmd = [sys.executable, "-m", "plant_emulator", "--condition", "table1-1", "--duration", str(duration_s),
-               "--mode", "realtime", "--run-dir", str(run_dir), "--cpu", cpu,
-               "--command-timeout-periods", "100000", "--startup-timeout-s", "60", "--heartbeat-timeout-s", "5"]
-        cmd += [] if record else ["--no-record"]
-        emu = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        d = subprocess.Popen(dut_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            _, err = emu.communicate(timeout=duration_s * 5 + 120)
-            d.wait(timeout=30)
-        finally:
-            for p in (emu, d):
-                if p.poll() is None:
-                    p.kill()
-                    p.wait()
-        s = json.loads((run_dir / "emulator.json").read_text())
+        res = hil.run("table1-1", dut=dut_argv(dut, wait), mode="realtime", duration_s=duration_s, record=record,
+                      period_s=period_us * 1e-6, cpu=cpu, command_timeout_periods=100000, heartbeat_timeout_s=5.0,
+                      startup_timeout_s=120.0, out=tmp)
+        s = json.loads((Path(res.run_dir) / "emulator.json").read_text())
         if not s.get("ok"):
-            raise RuntimeError(f"realtime run failed: {s.get('safe_stop') or s.get('error')}\n{err}")
+            raise RuntimeError(f"realtime run failed: {res.reason}")
+        s["placement"] = res.timing.get("dut_placement")
         return s
 
 
@@ -118,7 +124,8 @@ def _figures(run: dict) -> dict:
     lat = t["lateness_us"]
     return {"p50": lat["p50"], "p99": lat["p99"], "p99_9": lat["p99_9"], "max": lat["max"],
             "overruns": t["overruns"], "missed": t["missed_commands"],
-            "cmd_p50": t["command_latency_us"]["p50"], "cmd_p99": t["command_latency_us"]["p99"]}
+            "cmd_p50": t["command_latency_us"]["p50"], "cmd_p99": t["command_latency_us"]["p99"],
+            "host_misses": (t.get("host") or {}).get("host_misses", 0)}
 
 
 def _median(rows: list[dict]) -> dict:
@@ -128,7 +135,11 @@ def _median(rows: list[dict]) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="seconds per measurement (default 20)")
-    ap.add_argument("--dut", choices=("bench", "reference"), default="bench")
+    ap.add_argument("--dut", choices=("reference", "bench"), default="reference",
+                    help="the reference PID firmware (default) or the answering-only bench DUT")
+    ap.add_argument("--dut-wait", choices=("deadline", "select", "poll"), default="deadline",
+                    help="reference DUT: block until a frame or its next heartbeat (default), wake every 0.2 ms, "
+                         "or spin")
     ap.add_argument("--repeat", type=int, default=1, help="rounds; the table shows medians")
     ap.add_argument("--period-us", type=int, default=1000, help="tick period, us (default 1000 = 1 kHz)")
     ap.add_argument("--quick", action="store_true", help="3 s per measurement, one round")
@@ -139,71 +150,72 @@ def main(argv=None) -> int:
     cpu = sorted(os.sched_getaffinity(0))[-1]
 
     rounds: dict[str, list[dict]] = {"record": [], "no_record": [], "cyclictest": []}
-    measures = None
-    loads = []
+    host: list[dict] = []
+    measures = placement = None
+    ct_cmd = None
     for _ in range(args.repeat):
-        loads.append(os.getloadavg()[0])
+        here = {}
         for record, tag in ((True, "record"), (False, "no_record")):
-            run = realtime_run(args.duration, record, args.dut, str(cpu), args.period_us)
+            here[f"load_{tag}"], here[f"probe_{tag}"] = os.getloadavg()[0], cpu_probe_s()
+            run = realtime_run(args.duration, record, args.dut, args.dut_wait, str(cpu), args.period_us)
             measures = measures or run["timing"]["realtime_measures"]
+            placement = placement or run.get("placement")
             rounds[tag].append(_figures(run))
+        here["load_ct"], here["probe_ct"] = os.getloadavg()[0], cpu_probe_s()
         ct = cyclictest(args.duration, cpu, args.period_us)
         if ct is not None:
             rounds["cyclictest"].append({**{k: ct[k] for k in ("p50", "p99", "p99_9", "max", "overruns")},
-                                         "missed": "-", "cmd_p50": None, "cmd_p99": None})
+                                         "missed": "-", "cmd_p50": None, "cmd_p99": None, "host_misses": 0})
             ct_cmd = ct["cmd"]
+        host.append(here)
 
-    print(f"realtime, period {args.period_us} us, {args.duration:g} s each, CPU {cpu}, DUT: "
-          f"{'reference pid' if args.dut == 'reference' else 'benchmarks/bench_dut.py'}, median of {args.repeat}, "
-          f"load average (1 min) at each round start: {', '.join(f'{x:.2f}' for x in loads)}")
-    print(f"real-time measures applied: {measures['applied']}; skipped: {measures['skipped']}")
-    print(f"{'':<22}{'p50_us':>9}{'p99_us':>9}{'p99.9_us':>9}{'max_us':>9}{'overruns':>10}{'missed':>8}")
+    dut_name = (f"reference pid, waiting: {args.dut_wait}" if args.dut == "reference"
+                else "benchmarks/bench_dut.py")
+    print(f"realtime, period {args.period_us} us, {args.duration:g} s each, emulator loop on CPU {cpu}, DUT: "
+          f"{dut_name}, median of {args.repeat}")
+    print(f"emulator real-time measures applied: {measures['applied']}; skipped: {measures['skipped']}")
+    print(f"DUT placement (hil.placement): {placement}")
+    print(f"{'':<22}{'p50_us':>9}{'p99_us':>9}{'p99.9_us':>9}{'max_us':>9}{'overruns':>10}{'missed':>8}"
+          f"{'host_missed':>12}")
     med = {}
     for tag, label in (("record", "emulator record on"), ("no_record", "emulator record off")):
         med[tag] = m = _median(rounds[tag])
-        print(_row(label, m, int(m["overruns"]), int(m["missed"])))
+        print(_row(label, m, int(m["overruns"]), int(m["missed"])) + f"{int(m['host_misses']):>12}")
     if not rounds["cyclictest"]:
         print("cyclictest: NOT INSTALLED (apt-get install -y rt-tests); no machine baseline measured")
     else:
-        ct_rows = [{k: v for k, v in r.items() if k not in ("missed", "cmd_p50", "cmd_p99")}
+        ct_rows = [{k: v for k, v in r.items() if k not in ("missed", "cmd_p50", "cmd_p99", "host_misses")}
                    for r in rounds["cyclictest"]]
         med["cyclictest"] = m = _median(ct_rows)
         print(_row("cyclictest", m, int(m["overruns"]), "-"))
         print(f"cyclictest command: {ct_cmd}")
     for tag in ("record", "no_record"):
         m = med[tag]
-        print(f"lateness_p50_us_{tag}: {m['p50']:.1f}")
-        print(f"lateness_p99_us_{tag}: {m['p99']:.1f}")
-        print(f"lateness_p99_9_us_{tag}: {m['p99_9']:.1f}")
-        print(f"lateness_max_us_{tag}: {m['max']:.1f}")
-        print(f"overruns_{tag}: {int(m['overruns'])}")
-        print(f"command_latency_p50_us_{tag}: {m['cmd_p50']:.1f}  p99: {m['cmd_p99']:.1f}  missed: {int(m['missed'])}")
-        print(f"per round {tag}: " + "; ".join(f"p99 {r['p99']:.0f} us, {r['overruns']} overruns"
-                                               for r in rounds[tag]))
+        print(f"lateness_p99_us_{tag}: {m['p99']:.1f}  p99_9: {m['p99_9']:.1f}  max: {m['max']:.1f}  "
+              f"overruns_{tag}: {int(m['overruns'])}")
+        print(f"command_latency_p50_us_{tag}: {m['cmd_p50']:.1f}  p99: {m['cmd_p99']:.1f}  missed: {int(m['missed'])}"
+              f"  of them the host's: {int(m['host_misses'])}")
     if "cyclictest" in med:
         m = med["cyclictest"]
-        for k in ("p50", "p99", "p99_9", "max"):
-            print(f"cyclictest_{k}_us: {m[k]:.1f}")
-        print("per round cyclictest: " + "; ".join(f"p99 {r['p99']:.0f} us, {r['overruns']} overruns"
-                                                   for r in rounds["cyclictest"]))
-    print("\nper round, side by side (emulator recording on | recording off | cyclictest):")
-    print(f"{'round':>5}{'load':>7}{'rec_p99_us':>12}{'rec_over':>9}{'norec_p99_us':>14}{'norec_over':>11}"
-          f"{'ct_p99_us':>11}{'ct_over':>9}  target (recording on)")
+        print("  ".join(f"cyclictest_{k}_us: {m[k]:.1f}" for k in ("p50", "p99", "p99_9", "max")))
+    print("\nper round, side by side, each with the load (1 min) and the CPU probe (2M additions, s) taken just "
+          "before it:")
+    print(f"{'round':>5}{'load':>6}{'probe':>7}{'rec_p99':>9}{'rec_over':>9}{'rec_miss':>9}{'load':>6}{'probe':>7}"
+          f"{'norec_p99':>10}{'norec_over':>11}{'load':>6}{'probe':>7}{'ct_p99':>8}{'ct_over':>8}  target (rec on)")
     for i in range(args.repeat):
-        r, nr = rounds["record"][i], rounds["no_record"][i]
+        r, nr, h = rounds["record"][i], rounds["no_record"][i], host[i]
         ct = rounds["cyclictest"][i] if rounds["cyclictest"] else None
         if ct is None:
-            ct_cols, verdict = f"{'-':>11}{'-':>9}", "no cyclictest: not judged"
+            ct_cols, verdict = f"{'-':>8}{'-':>8}", "no cyclictest: not judged"
         else:
-            ct_cols = f"{ct['p99']:>11.1f}{ct['overruns']:>9}"
-            over_ok = ct["overruns"] > 0 or r["overruns"] == 0
+            ct_cols = f"{ct['p99']:>8.1f}{ct['overruns']:>8}"
+            over_ok = ct["overruns"] > 1 or r["overruns"] == 0
             verdict = "met" if over_ok and r["p99"] <= ct["p99"] else (
                 "MISSED: " + ", ".join(x for x, bad in (("overruns", not over_ok), ("p99", r["p99"] > ct["p99"]))
                                        if bad))
-        print(f"{i + 1:>5}{loads[i]:>7.2f}{r['p99']:>12.1f}{r['overruns']:>9}{nr['p99']:>14.1f}{nr['overruns']:>11}"
-              f"{ct_cols}  {verdict}")
-    if not rounds["cyclictest"]:
-        print("(cyclictest column skipped: cyclictest is not installed; apt-get install -y rt-tests)")
+        print(f"{i + 1:>5}{h['load_record']:>6.1f}{h['probe_record']:>7.3f}{r['p99']:>9.1f}{r['overruns']:>9}"
+              f"{r['missed']:>9}{h['load_no_record']:>6.1f}{h['probe_no_record']:>7.3f}{nr['p99']:>10.1f}"
+              f"{nr['overruns']:>11}{h['load_ct']:>6.1f}{h['probe_ct']:>7.3f}{ct_cols}  {verdict}")
     return 0
 
 

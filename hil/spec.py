@@ -29,6 +29,8 @@ from hil_shared.run_settings import RunSettings
 from hil_shared.settings import borrow, setting
 
 H = ("harness",)
+#: the reference DUT's longest wait in realtime: it wakes for a frame or for its next heartbeat (20 ms)
+REALTIME_SELECT_TIMEOUT_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -273,7 +275,10 @@ def reference_dut_argv(r: ResolvedRun) -> list[str]:
 
     s, dut = r.settings, r.dut
     poll = dut.dut_poll if dut.dut_poll is not None else s.mode == "lockstep"
-    runtime = RuntimeOptions(poll=bool(poll))
+    # realtime: a blocking receive bounded by the next heartbeat (measured against waking every 0.2 ms and
+    # against spinning, which the kernel's RT throttle punishes at SCHED_FIFO: docs/timing.md)
+    runtime = RuntimeOptions(poll=bool(poll), select_timeout_s=REALTIME_SELECT_TIMEOUT_S if s.mode == "realtime"
+                             else RuntimeOptions.select_timeout_s)
     ref = r.request.reference
     if dut.controller and dut.controller != ref.controller:
         ref = replace(ref, controller=dut.controller)

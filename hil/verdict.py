@@ -266,8 +266,9 @@ def host_excuse(summary: EmulatorSummary | None, sup: Supervision, failed: list[
                 key=lambda f: max(f.get("dut_wait_us") or 0, f.get("emulator_wait_us") or 0,
                                   f.get("emulator_late_us") or 0), default=None)
     text = (f"{host_misses} of {host.get('misses')} missed deadlines came while the DUT waited for a CPU "
-            f"({host.get('dut_waiting_misses')}) or the emulator was held off its own "
-            f"({host.get('emulator_held_misses')})")
+            f"({host.get('dut_waiting_misses')}), the emulator was held off its own "
+            f"({host.get('emulator_held_misses')}), or the DUT's CPU did not answer wake-ups "
+            f"({host.get('cpu_unresponsive_misses')})")
     if host_overruns:
         text += f", and {host_overruns} of {host.get('overruns')} late ticks while the emulator was held off"
     if worst is not None:

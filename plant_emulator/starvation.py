@@ -29,8 +29,12 @@ it belongs to a run of consecutive misses (an episode) of which one is, and one 
 the DUT waited for a CPU at least :data:`HOST_WAIT_FRACTION` of a period around it, or the emulator did, or
 the emulator started a tick at least that late while it was not busy (its CPU time in the window below
 :data:`BUSY_FRACTION` of it: it was held off the CPU, e.g. by a hypervisor's steal, which no run-queue
-figure shows).  An emulator late because it was *working* (draining a DUT's flood of frames) does not
-excuse the DUT, and a DUT that computed through the window without waiting is the firmware's miss.  Involuntary context switches of the DUT (``nonvoluntary_ctxt_switches`` of
+figure shows).  Or when the DUT sat idle (its CPU time in the window below :data:`BUSY_FRACTION`
+of it) while its CPU or its frames were held: the kernel's softirq threads (``ksoftirqd/N``, which carry
+network receive work when it is deferred) waited that long for a CPU, or the wake-up canary on the DUT's
+CPUs (:mod:`plant_emulator.canary`, a cyclictest at the DUT's priority + 1) woke that late.  An emulator
+late because it was *working* (draining a DUT's flood of frames) does not excuse the DUT; a DUT that
+computed through the window, or sat idle while its CPU answered wake-ups on time, missed by itself.  Involuntary context switches of the DUT (``nonvoluntary_ctxt_switches`` of
 ``/proc/PID/status``) are counted over the run, at its start and end.
 
 The DUT's pid comes from the harness (``dut.pid`` in the run directory, :func:`read_dut_pid`); the harness
@@ -43,6 +47,8 @@ import os
 import time
 
 import numpy as np
+
+from plant_emulator.canary import WakeupCanary
 
 __all__ = ["SchedWatch", "read_dut_pid", "HOST_WAIT_FRACTION", "BUSY_FRACTION", "WINDOW_TICKS"]
 
@@ -140,6 +146,8 @@ class SchedWatch:
         #: the DUT's figures after the steps: ``[(t_ns, cpu_ns, wait_ns), ...]``
         self.after: list[tuple[int, int, int]] = []
         self._dut_clock: int | None = None
+        #: the wake-up canary on the DUT's CPUs (:mod:`plant_emulator.canary`), once the DUT is attached
+        self.canary: WakeupCanary | None = None
         #: the DUT may run on the (single) CPU the loop is pinned to: its wait there less the loop's own CPU
         #: time is what the host took
         self.shares_loop_cpu = False
@@ -165,8 +173,14 @@ class SchedWatch:
         except OSError:
             self._dut_clock = None
         try:  # a DUT on the loop's own CPU waits while the loop runs: that is the rig, not the host
-            self.shares_loop_cpu = bool(os.sched_getaffinity(self.pid) & os.sched_getaffinity(0))
-            self.shares_loop_cpu = self.shares_loop_cpu and len(os.sched_getaffinity(0)) == 1
+            dut_cpus, loop_cpus = os.sched_getaffinity(self.pid), os.sched_getaffinity(0)
+            self.shares_loop_cpu = bool(dut_cpus & loop_cpus) and len(loop_cpus) == 1
+            fifo = os.sched_getscheduler(self.pid) == os.SCHED_FIFO
+            prio = os.sched_getparam(self.pid).sched_priority if fifo else None
+            if dut_cpus - loop_cpus:
+                self.canary = WakeupCanary(dut_cpus - loop_cpus, prio)
+                if not self.canary.start():
+                    self.canary = None
         except OSError:
             self.shares_loop_cpu = False
         self._rescan()
@@ -206,6 +220,8 @@ class SchedWatch:
         if tick >= self._next_rescan:
             self._next_rescan = tick + RESCAN_TICKS
             self._rescan()
+            if self.canary is not None:
+                self.canary.collect()
         figures = self._dut_figures()
         if figures is not None:
             self.dut_cpu[tick], self.dut_wait[tick] = figures
@@ -265,6 +281,8 @@ class SchedWatch:
         """Read the involuntary switches at the end; close every file; safe twice."""
         self.sample_after()
         self.end_of_steps()
+        if self.canary is not None:
+            self.canary.stop()
         for fd in self._dut_fds.values():
             os.close(fd)
         self._dut_fds = {}
@@ -303,10 +321,14 @@ class SchedWatch:
             waiting = dw is not None and dw >= limit
             idle = dc is not None and dc < BUSY_FRACTION * window  # the DUT was not computing through it
             frames_held = idle and kw is not None and kw >= limit
+            cw = (self.canary.late_during(int(self.t_ns[a]), int(self.t_ns[b]), int(limit))
+                  if self.canary is not None and self.t_ns[a] >= 0 and self.t_ns[b] >= 0 else None)
+            frames_held = frames_held or (idle and bool(cw))
             held = (ew is not None and ew >= limit) or (
                 late is not None and late >= limit and (ec is None or ec < BUSY_FRACTION * window))
             fig.update(dut_wait_us=_us(dw), dut_cpu_us=_us(dc), emulator_wait_us=_us(ew),
                        emulator_cpu_us=_us(ec), emulator_late_us=_us(late), softirq_wait_us=_us(kw),
+                       canary_late_us=_us(cw),
                        cause="host" if (waiting or held or frames_held) else "dut")
             if waiting or held or frames_held:
                 host += 1
@@ -332,7 +354,10 @@ class SchedWatch:
         return {
             "measured": self.pid is not None and self.problem is None, "problem": self.problem, "dut_pid": self.pid,
             "misses": int(len(missed_steps)), "host_misses": host, "dut_waiting_misses": dut_waiting,
-            "emulator_held_misses": emu_held, "softirq_held_misses": kernel_held, "stop": stop, "overruns": overruns, "host_overruns": host_overruns,
+            "emulator_held_misses": emu_held, "cpu_unresponsive_misses": kernel_held, "stop": stop,
+            "canary": None if self.canary is None else {"cpus": self.canary.cpus, "late_wakeups": len(self.canary.late),
+                                                        "worst_late_us": _us(max((x[1] for x in self.canary.late),
+                                                                                 default=0))}, "overruns": overruns, "host_overruns": host_overruns,
             "dut_wait_total_us": _us(self._dut_total(2, self.dut_wait)),
             "dut_cpu_total_us": _us(self._dut_total(1, self.dut_cpu)),
             "emulator_wait_total_us": _us(_span(self.emu_wait)),

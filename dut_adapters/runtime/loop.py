@@ -114,7 +114,8 @@ class DutProcess:
                 if silent is not None:
                     self.exit_code = EXIT_PLANT_SILENT
                     node.request_stop(silent[0])
-            if busy or ep.wait_readable(wait):
+            # a blocking receive with a deadline: a frame wakes it, else the next heartbeat is due
+            if busy or ep.wait_readable(min(wait, max(0.0, next_hb - perf()))):
                 for msg in ep.poll():
                     on_frame(msg)
                     if node.stop_requested:
