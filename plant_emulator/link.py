@@ -104,6 +104,7 @@ class PlantLink:
         self.answer_cmd = (0.0, 0.0, 0.0)
         self.answer_ns = 0
         self.answers_replaced = 0  # more than one command answered the same step
+        self.handled = 0  # frames handled, every kind (the starvation watch tells a flood from a slow host)
 
         # DUT heartbeat
         self.hb_state: int | None = None
@@ -211,6 +212,7 @@ class PlantLink:
 
     def handle(self, msg) -> None:
         """Decode, count and act on one received frame."""
+        self.handled += 1
         now = self.clock()
         d = self.proto.decode(msg)
         aid = msg.arbitration_id

@@ -23,19 +23,20 @@ into it); its largest value over the next :data:`LOOKAHEAD_TICKS` ticks counts. 
 the DUT is sampled every :data:`SETTLE_STEP_S` for up to :data:`SETTLE_S` more, until it has run again
 (:meth:`SchedWatch.settle`), so that a wait still under way at the stop is credited and read.
 
-Around each missed step n the window is ticks ``n - 1 .. n + 1`` (:data:`WINDOW_TICKS` periods: the step's
-own period and the one before, since a DUT starved there answers late here).  A miss is **the host's** when
-it belongs to a run of consecutive misses (an episode) of which one is, and one is when
-the DUT waited for a CPU at least :data:`HOST_WAIT_FRACTION` of a period around it, or the emulator did, or
-the emulator started a tick at least that late while it was not busy (its CPU time in the window below
-:data:`BUSY_FRACTION` of it: it was held off the CPU, e.g. by a hypervisor's steal, which no run-queue
-figure shows).  Or when the DUT sat idle (its CPU time in the window below :data:`BUSY_FRACTION`
-of it) while its CPU or its frames were held: the kernel's softirq threads (``ksoftirqd/N``, which carry
-network receive work when it is deferred) waited that long for a CPU, or the wake-up canary on the DUT's
-CPUs (:mod:`plant_emulator.canary`, a cyclictest at the DUT's priority + 1) woke that late.  An emulator
-late because it was *working* (draining a DUT's flood of frames) does not excuse the DUT; a DUT that
-computed through the window, or sat idle while its CPU answered wake-ups on time, missed by itself.  Involuntary context switches of the DUT (``nonvoluntary_ctxt_switches`` of
-``/proc/PID/status``) are counted over the run, at its start and end.
+Around each missed step n the window is ticks ``n - 1 .. n + 1`` (:data:`WINDOW_TICKS` periods: the step's own
+period and the one before, since a DUT starved there answers late here). A miss is **the host's** when it
+belongs to a run of consecutive misses (an episode) of which one is, and one is when the DUT waited for a CPU
+at least :data:`HOST_WAIT_FRACTION` of a period around it, or the emulator did, or the emulator started a tick
+at least that late without a flood of frames to handle (more than :data:`FLOOD_FRAMES_PER_PERIOD` a period):
+held off its CPU (a hypervisor's steal shows in no run-queue figure) or slowed by it (its own step costing
+several times what it costs on a quiet core). Or when the DUT sat idle (its CPU time in the window below
+:data:`BUSY_FRACTION` of it) while its CPU or its frames were held: the kernel's softirq threads
+(``ksoftirqd/N``, which carry network receive work when it is deferred) waited that long for a CPU, or the
+wake-up canary on the DUT's CPUs (:mod:`plant_emulator.canary`, a cyclictest at the DUT's priority + 1) woke
+that late. An emulator late because it was draining a DUT's flood of frames does not excuse the DUT; a DUT
+that computed through the window, or sat idle while its CPU answered wake-ups on time, missed by itself.
+Involuntary context switches of the DUT (``nonvoluntary_ctxt_switches`` of ``/proc/PID/status``) are counted
+over the run, at its start and end.
 
 The DUT's pid comes from the harness (``dut.pid`` in the run directory, :func:`read_dut_pid`); the harness
 checks that the pid watched is the one it started before it trusts any of this.
@@ -56,6 +57,9 @@ __all__ = ["SchedWatch", "read_dut_pid", "HOST_WAIT_FRACTION", "BUSY_FRACTION", 
 HOST_WAIT_FRACTION = 0.5
 #: the emulator counts as busy (late by its own work) when its CPU time covers this much of the window
 BUSY_FRACTION = 0.9
+#: frames a period beyond which the emulator's lateness is its own work on a flood, not the host's (a run
+#: brings about one DutCommand a period and a heartbeat every 20)
+FLOOD_FRAMES_PER_PERIOD = 4
 #: periods in a miss's window: the missed step's own and the one before it
 WINDOW_TICKS = 2
 #: the most misses listed one by one in the summary (the counts cover all of them)
@@ -140,6 +144,8 @@ class SchedWatch:
         self.emu_cpu = np.full(ticks, -1, dtype=np.int64)
         self.emu_wait = np.full(ticks, -1, dtype=np.int64)
         self.t_ns = np.full(ticks, -1, dtype=np.int64)
+        #: frames the emulator had handled by each tick (a flood makes the emulator late by its own work)
+        self.frames_in = np.full(ticks, -1, dtype=np.int64)
         #: the run-queue wait of the kernel's softirq threads (ksoftirqd/N), summed: frames wait with them
         self.kernel_wait = np.full(ticks, -1, dtype=np.int64)
         self._kernel_fds = _open_softirq_threads()
@@ -204,10 +210,11 @@ class SchedWatch:
             except OSError:
                 continue
 
-    def sample(self, tick: int) -> None:
+    def sample(self, tick: int, frames_in: int = 0) -> None:
         """Record the cumulative figures at ``tick`` (a few microseconds: one ``pread`` per watched thread)."""
         self.t_ns[tick] = time.perf_counter_ns()
         self.emu_cpu[tick] = time.thread_time_ns()
+        self.frames_in[tick] = frames_in
         if self._kernel_fds:
             wait = 0
             for fd in self._kernel_fds:
@@ -324,8 +331,8 @@ class SchedWatch:
             cw = (self.canary.late_during(int(self.t_ns[a]), int(self.t_ns[b]), int(limit))
                   if self.canary is not None and self.t_ns[a] >= 0 and self.t_ns[b] >= 0 else None)
             frames_held = frames_held or (idle and bool(cw))
-            held = (ew is not None and ew >= limit) or (
-                late is not None and late >= limit and (ec is None or ec < BUSY_FRACTION * window))
+            flooded = (_delta(self.frames_in, a, b) or 0) > FLOOD_FRAMES_PER_PERIOD * (b - a)
+            held = (ew is not None and ew >= limit) or (late is not None and late >= limit and not flooded)
             fig.update(dut_wait_us=_us(dw), dut_cpu_us=_us(dc), emulator_wait_us=_us(ew),
                        emulator_cpu_us=_us(ec), emulator_late_us=_us(late), softirq_wait_us=_us(kw),
                        canary_late_us=_us(cw),
@@ -378,19 +385,15 @@ class SchedWatch:
         return int(last - series[idx[0]])
 
     def _overruns(self, lateness_ns: np.ndarray) -> tuple[int, int]:
-        """``(overruns, the host's)``: ticks more than a period late, and those the emulator was held off its CPU
-        for (its run-queue wait since the tick before at least :data:`HOST_WAIT_FRACTION` of a period, or its
-        CPU time there below :data:`BUSY_FRACTION` of the time that passed)."""
+        """``(overruns, the host's)``: ticks more than a period late, and those without a flood of frames to
+        handle in the period before (the emulator was held off its CPU or slowed by the host)."""
         p = self.period_ns
         late = np.nan_to_num(np.asarray(lateness_ns, dtype=float), nan=0.0)
         ticks = np.flatnonzero(late > p)
         host = 0
         for i in ticks[ticks >= 1]:
-            if min(self.t_ns[i], self.t_ns[i - 1], self.emu_cpu[i - 1]) < 0:
-                continue
-            wait = _delta(self.emu_wait, i - 1, i)
-            busy = (self.emu_cpu[i] - self.emu_cpu[i - 1]) >= BUSY_FRACTION * (self.t_ns[i] - self.t_ns[i - 1])
-            host += bool((wait is not None and wait >= HOST_WAIT_FRACTION * p) or not busy)
+            frames = _delta(self.frames_in, int(i) - 1, int(i))
+            host += frames is not None and frames <= FLOOD_FRAMES_PER_PERIOD
         return int(ticks.size), host
 
     def _wait_around(self, w: np.ndarray, a: int, b: int) -> int | None:

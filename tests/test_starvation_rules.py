@@ -46,12 +46,13 @@ def test_a_dut_that_computed_through_its_window_missed_by_itself():
     assert all(f["cause"] == "dut" for f in host["listed"])
 
 
-def test_an_emulator_late_while_idle_is_held_but_late_while_working_is_not():
+def test_an_emulator_late_on_a_slow_host_is_held_but_late_draining_a_flood_is_not():
     w = _watch(20)
     late = np.zeros(20)
     late[6] = 0.8 * P
-    assert w.judge(np.array([5]), late, None)["emulator_held_misses"] == 1  # CPU 0.5 of the window: held
-    w.emu_cpu[:] = np.arange(20) * P  # busy all the time (draining a flood): its own work
+    w.frames_in[:] = np.arange(20)  # one frame a period: a normal run
+    assert w.judge(np.array([5]), late, None)["emulator_held_misses"] == 1
+    w.frames_in[:] = np.arange(20) * 20  # 20 frames a period: the DUT floods the bus, the lateness is its doing
     assert w.judge(np.array([5]), late, None)["emulator_held_misses"] == 0
 
 

@@ -33,7 +33,7 @@ class Realtime:
         self.apply_faults(0)
         self.sample(0)
         if watch is not None:
-            watch.sample(0)
+            watch.sample(0, link.handled)
         for n in range(n_steps):
             planned, actual = sched.wait()  # tick n + 1
             link.drain()
@@ -53,7 +53,7 @@ class Realtime:
                     self.out.stop_steps = range(n - misses + 1, n + 1)
                     log.lateness_ns[n + 1] = late  # the stopping tick's figures, for the starvation judgement
                     if watch is not None:
-                        watch.sample(n + 1)
+                        watch.sample(n + 1, link.handled)
                         watch.end_of_steps()
                         watch.settle(n + 1)
                     raise Stop("command_timeout", f"no DutCommand answering steps {n - misses + 1}..{n} "
@@ -70,6 +70,6 @@ class Realtime:
                 self.sample(m)
             self.periodic(m)
             if watch is not None:  # after the step's frames went out: who had the CPU (plant_emulator.starvation)
-                watch.sample(m)
+                watch.sample(m, link.handled)
         if watch is not None:
             watch.end_of_steps()
