@@ -255,23 +255,29 @@ def host_figures(summary: EmulatorSummary | None, sup: Supervision) -> dict | No
 def host_excuse(summary: EmulatorSummary | None, sup: Supervision, failed: list[Measurement]) -> str | None:
     """Why the run is ``error``/``host_overloaded`` (None: it is not).
 
-    Only when every failing measurement is one a miss moves (:data:`MISS_MEASUREMENTS`) and each passes
-    with the host's misses taken out: the safe stop, when the run of misses that made it holds one of the
-    host's; ``answered_fraction`` and ``missed_commands`` with the host's misses counted as answered;
-    ``overruns`` less the host's.  A run that fails anything else too stays the firmware's ``fail``.
+    When the run of misses that made a command-timeout safe stop holds one of the host's, the host ended the
+    run: every miss measurement (:data:`MISS_MEASUREMENTS`) and every measurement it left without a value
+    (the run ended before its metrics window) is excused.  Without such a stop, each failing measurement must
+    be a miss measurement that passes with the host's misses taken out: ``answered_fraction`` and
+    ``missed_commands`` with them counted as answered, ``overruns`` less the host's.  A run that fails
+    anything else too (a valued force error, a pressure) stays the firmware's ``fail``.
     """
     host = host_figures(summary, sup)
-    if host is None or not failed or any(m.name not in MISS_MEASUREMENTS for m in failed):
+    if host is None or not failed:
         return None
     host_misses = int(host.get("host_misses") or 0)
     host_overruns = int(host.get("host_overruns") or 0)
     stop = host.get("stop") or {}
     ss = summary.safe_stop
+    host_stop = ss is not None and ss.reason == "command_timeout" and stop.get("cause") == "host"
     done = summary.steps.done or 0
     excused = []
     for m in failed:
-        if m.name == "safe_stop":
-            ok = ss is not None and ss.reason == "command_timeout" and stop.get("cause") == "host"
+        if m.name not in MISS_MEASUREMENTS:
+            # a figure the host's stop left without a value (the run ended before its metrics window)
+            ok = host_stop and unset_text(m.value) is not None
+        elif host_stop:  # the host ended the run: its miss figures over the part that ran judge nothing
+            ok = True
         elif m.name == "answered_fraction" and isinstance(m.value, (int, float)) and done:
             in_run = min(host_misses, done)
             ok = _limit_holds(m, min(1.0, m.value + in_run / done))

@@ -99,3 +99,13 @@ def test_a_stop_for_misses_is_the_hosts_when_its_episode_is():
     host["stop"]["cause"] = "dut"
     host["host_misses"] = 0
     assert host_excuse(_summary(5, 10, host, stop), Supervision(dut_pid=5), failed) is None
+
+
+def test_a_host_stop_before_the_metrics_window_leaves_figures_unset_and_is_still_the_hosts():
+    stop = SafeStop(reason="command_timeout", text="no DutCommand answering steps 13..17", step=17, dut_alive=True)
+    failed = _failed({"answered_fraction": 0.7, "safe_stop": 1, "max_force_error_N": None})
+    assert any(m.name == "max_force_error_N" for m in failed)  # unset: a failing measurement
+    host = {"dut_pid": 5, "misses": 6, "host_misses": 5, "stop": {"steps": [13, 17], "cause": "host"}, "listed": []}
+    assert host_excuse(_summary(12, 17, host, stop), Supervision(dut_pid=5), failed) is not None
+    host["stop"]["cause"] = "dut"  # the firmware's own stop: the unset figures are its fail
+    assert host_excuse(_summary(12, 17, host, stop), Supervision(dut_pid=5), failed) is None
