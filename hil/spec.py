@@ -49,6 +49,12 @@ class DutChoice:
                                scopes=H, metavar="NAME")
     dut_env: Mapping[str, Any] = setting({}, "extra environment variables for the DUT process", kind="json",
                                          type=dict, cli=False, scopes=H)
+    dut_name: str | None = setting(None, "the DUT's name as people know it (run-directory name, tables, report "
+                                   "header, history; default: derived from the command or controller)", type=str,
+                                   scopes=H, metavar="NAME")
+    firmware_version: str | None = setting(None, "the firmware's version string (tables, report header, history; "
+                                           "default: the version the DUT reports in dut_report.json)", type=str,
+                                           scopes=H, metavar="TEXT")
     dut_realtime: bool = setting(True, "realtime mode: the harness runs the DUT's process at SCHED_FIFO "
                                  "dut_rt_priority on dut_cpu, as the emulator runs its loop (docs/timing.md); "
                                  "turn off for firmware that sets its own scheduling", type=bool, scopes=H)
@@ -69,7 +75,9 @@ class DutChoice:
                               f"(got {', '.join(given)})")
 
     def label(self) -> str:
-        """Short name of the DUT for directory names and tables."""
+        """Short name of the DUT for directory names and tables (``dut_name`` when given)."""
+        if self.dut_name:
+            return self.dut_name
         if self.dut_cmd:
             return Path(self.dut_cmd[-1] if len(self.dut_cmd) > 1 else self.dut_cmd[0]).stem or "dut"
         if self.external:

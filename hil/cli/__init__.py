@@ -7,8 +7,9 @@ adding a module and a line here.  Exit statuses are the same for every subcomman
 (:data:`hil.verdict.EXIT_CODES_HELP`).
 
 ``--`` ends the harness's options: the rest of the line is passed to the firmware,
-appended to ``--dut-cmd`` (``hil run``, ``hil campaign``) or, on ``hil rerun``, to the
-new or the recorded firmware's command (:func:`split_firmware_args`; docs/dut.md).
+appended to ``--dut-cmd`` (``hil run``, ``hil campaign``), to every external firmware of
+a campaign file (``hil campaign FILE``) or, on ``hil rerun``, to the new or the recorded
+firmware's command (:func:`split_firmware_args`; docs/dut.md).
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ FIRMWARE_ARGS_HELP = ("-- ARG ...: everything after -- is passed to the firmware
 #: subcommand name -> module (under hil.cli) and one line of help
 SUBCOMMANDS = {
     "run": ("run", "run one condition against a DUT; writes a run directory and judges it"),
-    "campaign": ("campaign", "run a campaign of the paper's experiments (hil campaign paper ...)"),
+    "campaign": ("campaign", "run a campaign file (firmware x conditions x seeds x plants x faults; --plan, "
+                          "--baseline) or the paper campaign (hil campaign paper)"),
     "conditions": ("conditions", "list the known conditions and their limits"),
     "emulate": ("emulate", "run the plant emulator alone (the harness's own child process)"),
     "view": ("view", "open a run's recording in the rerun viewer"),
@@ -87,6 +89,8 @@ def apply_firmware_args(args: argparse.Namespace, firmware_args: list[str] | Non
     if getattr(args, "dut_cmd", None):
         args.dut_cmd = [*args.dut_cmd, *firmware_args]
         args.firmware_args = None  # taken
+    elif args.command == "campaign" and getattr(args, "campaign", "paper") != "paper":
+        return  # a campaign file appends them to each of its external firmware's commands itself
     elif args.command != "rerun":  # rerun appends them to the recorded firmware's command itself
         raise ConfigError(f"the arguments after -- ({' '.join(firmware_args) or 'none'}) are for your firmware: "
                           f"name it with --dut-cmd, e.g. hil {args.command} ... --dut-cmd ./my_fw -- "
