@@ -205,14 +205,33 @@ def children_of_this_process() -> set[int]:
     return out
 
 
+#: every ManagedProcess of this process that is started and not yet stopped (runs in other threads included)
+_LIVE: "set[ManagedProcess]" = set()
+
+
+def _belongs_to_a_live_tree(pid: int) -> bool:
+    """True for a process some live ManagedProcess of this process started, or one carrying such a tree's token."""
+    live = list(_LIVE)
+    if any(mp.pid == pid for mp in live):
+        return True
+    try:
+        with open(f"/proc/{pid}/environ", "rb") as fh:
+            env = fh.read().split(b"\0")
+    except OSError:
+        return False
+    return any(f"{ENV_TOKEN}={mp.token}".encode() in env for mp in live)
+
+
 def stop_adopted(before: set[int], known: set[int]) -> list[int]:
-    """SIGKILL and reap the children of this process that appeared since ``before`` and are none of ``known``.
+    """SIGKILL and reap the children of this process that appeared since ``before``, are none of ``known`` and
+    belong to no live managed tree (another run's processes in another thread are left alone).
 
     This process is a child subreaper, so a daemon a DUT left behind (double fork,
     ``setsid``, an emptied environment, hence no token) is re-parented here when its
     parents exit: it is found as a child nobody started.  Returns their pids.
     """
-    strays = sorted(children_of_this_process() - set(before) - set(known))
+    strays = sorted(p for p in children_of_this_process() - set(before) - set(known)
+                    if not _belongs_to_a_live_tree(p))
     for pid in strays:
         try:
             os.kill(pid, signal.SIGKILL)
@@ -303,6 +322,7 @@ class ManagedProcess:
             self._close_files()
             self.ended_at = now_iso()
             raise HilError(f"cannot start {self.name} {self.argv[0]!r} (argv {self.argv}): {failure}")
+        _LIVE.add(self)
         if self.stdin_data is not None:
             threading.Thread(target=self._feed_stdin, name=f"{self.name}-stdin", daemon=True).start()
         return self
@@ -434,6 +454,7 @@ class ManagedProcess:
                 self.wait(max(timeout_s, 1.0))
         self._kill_leftovers(timeout_s)
         self._close_files()
+        _LIVE.discard(self)
         return self.poll()
 
     def _kill_leftovers(self, timeout_s: float) -> None:
