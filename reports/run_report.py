@@ -22,6 +22,7 @@ from typing import Callable
 from hil_shared.documents import RunResult
 from hil_shared.errors import ConfigError, HilError
 from hil_shared.rundir import RunDir
+from reports.page import CSS, rel_path, render_table
 from reports.tables import Link, TableModel
 
 __all__ = ["build_run_report", "load_result", "measurements_table"]
@@ -109,8 +110,6 @@ def summary_markdown(res: RunResult, figure: str | None) -> str:
 def build_run_report(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None, *,
                      rrd: bool = False, progress: ProgressFn | None = None) -> Path:
     """Build the report of one run in ``out_dir`` (default ``RUN_DIR/report``); return ``index.html``."""
-    from reports.html import CSS, render_table, rel_path
-
     say = progress or (lambda text: None)
     rd = RunDir(run_dir)
     res = load_result(rd.path)

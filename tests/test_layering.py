@@ -37,15 +37,24 @@ ALLOWED = {
 
 
 def _imports(path: Path, top_level_only: bool = False) -> set[str]:
+    """The modules ``path`` imports (relative imports resolved), at any depth or at module level only."""
     tree = ast.parse(path.read_text(), filename=str(path))
+    module = _module_name(path) if path.resolve().is_relative_to(ROOT) else path.stem
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     names: set[str] = set()
     nodes = ast.iter_child_nodes(tree) if top_level_only else ast.walk(tree)
     for node in nodes:
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
-            names.update(f"{node.module}.{alias.name}" for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")
+                parts = parts[: len(parts) - (node.level - 1)]
+                base = ".".join(parts + ([node.module] if node.module else []))
+            if base:
+                names.add(base)
+                names.update(f"{base}.{alias.name}" for alias in node.names)
     return names
 
 
@@ -55,7 +64,7 @@ def _package_of(name: str) -> str | None:
 
 
 def _module_name(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    parts = list(path.resolve().relative_to(ROOT).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
@@ -75,13 +84,13 @@ def test_package_imports_only_the_floors_below_it(package):
     assert offences == []
 
 
-def _top_level_graph() -> dict[str, set[str]]:
-    """Module -> the project modules it imports when it is imported (module-level imports only)."""
+def _import_graph(top_level_only: bool = True) -> dict[str, set[str]]:
+    """Module -> the project modules it imports: when it is imported (module level), or anywhere in it."""
     modules = _all_modules()
     graph = {}
     for name, path in modules.items():
         targets = set()
-        for imported in _imports(path, top_level_only=True):
+        for imported in _imports(path, top_level_only=top_level_only):
             # "from a.b import c" names a.b and a.b.c: keep whichever is a module
             if imported in modules and imported != name:
                 targets.add(imported)
@@ -133,7 +142,22 @@ def _without_packages(graph: dict[str, set[str]]) -> dict[str, set[str]]:
 
 
 def test_no_circle_of_module_level_imports():
-    assert _cycles(_without_packages(_top_level_graph())) == []
+    assert _cycles(_without_packages(_import_graph(top_level_only=True))) == []
+
+
+def test_no_circle_of_imports_at_any_level():
+    """Function-level and TYPE_CHECKING imports count too: two modules that need each other are one module."""
+    assert _cycles(_without_packages(_import_graph(top_level_only=False))) == []
+
+
+def test_the_import_finder_sees_function_level_and_relative_imports(tmp_path, monkeypatch):
+    pkg = tmp_path / "hil_shared" / "sub"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from .b import g\n    from ..top import h\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    assert {"hil_shared.sub.b", "hil_shared.sub.b.g", "hil_shared.top.h"} <= _imports(pkg / "a.py")
+    assert _imports(pkg / "a.py", top_level_only=True) == set()
 
 
 def test_the_cycle_finder_finds_a_circle():

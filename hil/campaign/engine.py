@@ -1,6 +1,6 @@
 """Running many cells: each cell is one run (:func:`hil.runner.run`), on an executor.
 
-A :class:`CellSpec` is a labelled :class:`~hil.spec.RunRequest`;
+A :class:`~.cells.CellSpec` is a labelled :class:`~hil.spec.RunRequest` (:mod:`.cells`);
 :func:`run_cells` hands the cells to an executor (:mod:`.executors`: this
 machine's process pool by default, or Dask distributed workers) and returns one
 :class:`CellRun` per cell, in order, whatever happened to each (a worker that
@@ -11,95 +11,15 @@ line per finished cell with its outcome and the ETA.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import Any, Callable, Sequence
 
-from hil_shared.documents import RunResult
-from hil_shared.errors import HilError
+from hil.campaign.cells import CellRun, CellSpec, cell_from_result, run_cell
+from hil.campaign.executors import Executor, LocalExecutor
 from hil.progress import Progress, eta_text
-from hil.spec import RunRequest
 
-if TYPE_CHECKING:
-    from hil.campaign.executors import Executor
-
-
-@dataclass(frozen=True)
-class CellSpec:
-    """One cell to run: the request plus the labels the table uses."""
-
-    condition: str
-    controller: str
-    request: RunRequest
-    #: index of the plant variant this cell runs on (None: the nominal plant)
-    variant: int | None = None
-
-    @property
-    def planned_s(self) -> float:
-        """Simulated seconds this cell plans (for the ETA)."""
-        s = self.request.settings
-        if s.duration_s:
-            return float(s.duration_s)
-        try:
-            from hil_shared.conditions import resolve_condition
-
-            return resolve_condition(self.request.condition or s.condition, s.conditions_file).duration_s
-        except HilError:
-            return 1.0
-
-
-@dataclass
-class CellRun:
-    """What the campaign keeps of one run."""
-
-    condition: str
-    controller: str
-    outcome: str  # pass | fail | error (the run's own verdict against its limits)
-    reason: str | None
-    max_force_error_N: float | None = None
-    mean_force_error_N: float | None = None
-    rms_force_error_N: float | None = None
-    run_dir: Path | None = None
-    simulated_s: float = 0.0
-    wall_s: float = 0.0
-    result: RunResult | None = field(default=None, repr=False)
-    variant: int | None = None  # the plant variant (None: nominal)
-
-    @property
-    def ok(self) -> bool:
-        """The run itself worked (pass or fail): it has figures to compare."""
-        return self.outcome != "error"
-
-
-def _finite(v: Any) -> float | None:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        return None
-    return float(v)
-
-
-def cell_from_result(condition: str, controller: str, res: RunResult, wall_s: float = 0.0) -> CellRun:
-    return CellRun(condition=condition, controller=controller, outcome=res.outcome, reason=res.reason,
-                   max_force_error_N=_finite(res.force_error.max_N), mean_force_error_N=_finite(res.force_error.mean_N),
-                   rms_force_error_N=_finite(res.force_error.rms_N), run_dir=Path(res.run_dir),
-                   simulated_s=_finite(res.duration_s) or 0.0,
-                   wall_s=_finite((res.timing or {}).get("run_wall_s")) or wall_s, result=res)
-
-
-def run_cell(cell: CellSpec) -> CellRun:
-    """Run one cell (top level so a process pool can pickle it)."""
-    from hil.runner import run
-
-    t0 = time.monotonic()
-    try:
-        res = run(cell.request, progress=False)
-    except HilError as err:
-        return CellRun(cell.condition, cell.controller, "error", f"{type(err).__name__}: {err}",
-                       wall_s=time.monotonic() - t0, variant=cell.variant)
-    return dataclasses.replace(cell_from_result(cell.condition, cell.controller, res, time.monotonic() - t0),
-                               variant=cell.variant)
+__all__ = ["CellRun", "CellSpec", "cell_from_result", "default_jobs", "run_cell", "run_cells"]
 
 
 def default_jobs(mode: str) -> int:
@@ -114,14 +34,12 @@ def default_jobs(mode: str) -> int:
 
 
 def run_cells(cells: Sequence[CellSpec], jobs: int = 1, progress: Progress | None = None,
-              runner: Callable[[CellSpec], CellRun] = run_cell, executor: "Executor | None" = None) -> list[CellRun]:
+              runner: Callable[[CellSpec], CellRun] = run_cell, executor: Executor | None = None) -> list[CellRun]:
     """Run the cells on ``executor`` (default: :class:`~.executors.LocalExecutor` with ``jobs``); order kept.
 
     Whatever the executor, a cell whose worker raised becomes an ``error`` cell and
     progress is one line per finished cell.
     """
-    from hil.campaign.executors import LocalExecutor
-
     progress = progress or Progress(None)
     executor = executor if executor is not None else LocalExecutor(jobs)
     planned = [c.planned_s for c in cells]

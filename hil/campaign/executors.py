@@ -51,8 +51,8 @@ from hil_shared import settings
 from hil_shared.errors import ConfigError, HilError
 from hil_shared.settings import setting
 
-if TYPE_CHECKING:  # the engine imports this module; the types only
-    from hil.campaign.engine import CellRun, CellSpec
+if TYPE_CHECKING:  # the types only (cells imports nothing of the campaign)
+    from hil.campaign.cells import CellRun, CellSpec
 
 H = ("harness",)
 EXECUTOR_CHOICES = ("local", "dask")

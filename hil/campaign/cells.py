@@ -1,0 +1,93 @@
+"""One campaign cell: what to run (:class:`CellSpec`), what is kept of it (:class:`CellRun`), and running it.
+
+Both the engine (:mod:`.engine`) and the executors (:mod:`.executors`) stand on this
+module; neither imports the other back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hil_shared.documents import RunResult
+from hil_shared.errors import HilError
+from hil.spec import RunRequest
+
+
+@dataclass(frozen=True)
+class CellSpec:
+    """One cell to run: the request plus the labels the table uses."""
+
+    condition: str
+    controller: str
+    request: RunRequest
+    #: index of the plant variant this cell runs on (None: the nominal plant)
+    variant: int | None = None
+
+    @property
+    def planned_s(self) -> float:
+        """Simulated seconds this cell plans (for the ETA)."""
+        s = self.request.settings
+        if s.duration_s:
+            return float(s.duration_s)
+        try:
+            from hil_shared.conditions import resolve_condition
+
+            return resolve_condition(self.request.condition or s.condition, s.conditions_file).duration_s
+        except HilError:
+            return 1.0
+
+
+@dataclass
+class CellRun:
+    """What the campaign keeps of one run."""
+
+    condition: str
+    controller: str
+    outcome: str  # pass | fail | error (the run's own verdict against its limits)
+    reason: str | None
+    max_force_error_N: float | None = None
+    mean_force_error_N: float | None = None
+    rms_force_error_N: float | None = None
+    run_dir: Path | None = None
+    simulated_s: float = 0.0
+    wall_s: float = 0.0
+    result: RunResult | None = field(default=None, repr=False)
+    variant: int | None = None  # the plant variant (None: nominal)
+
+    @property
+    def ok(self) -> bool:
+        """The run itself worked (pass or fail): it has figures to compare."""
+        return self.outcome != "error"
+
+
+def _finite(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return None
+    return float(v)
+
+
+def cell_from_result(condition: str, controller: str, res: RunResult, wall_s: float = 0.0) -> CellRun:
+    return CellRun(condition=condition, controller=controller, outcome=res.outcome, reason=res.reason,
+                   max_force_error_N=_finite(res.force_error.max_N), mean_force_error_N=_finite(res.force_error.mean_N),
+                   rms_force_error_N=_finite(res.force_error.rms_N), run_dir=Path(res.run_dir),
+                   simulated_s=_finite(res.duration_s) or 0.0,
+                   wall_s=_finite((res.timing or {}).get("run_wall_s")) or wall_s, result=res)
+
+
+def run_cell(cell: CellSpec) -> CellRun:
+    """Run one cell (top level so a process pool can pickle it)."""
+    from hil.runner import run
+
+    t0 = time.monotonic()
+    try:
+        res = run(cell.request, progress=False)
+    except HilError as err:
+        return CellRun(cell.condition, cell.controller, "error", f"{type(err).__name__}: {err}",
+                       wall_s=time.monotonic() - t0, variant=cell.variant)
+    return dataclasses.replace(cell_from_result(cell.condition, cell.controller, res, time.monotonic() - t0),
+                               variant=cell.variant)
