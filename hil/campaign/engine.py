@@ -15,11 +15,11 @@ import os
 import time
 from typing import Any, Callable, Sequence
 
-from hil.campaign.cells import CellRun, CellSpec, cell_from_result, run_cell
+from hil.campaign.cells import CellRun, CellSpec, cell_from_result, dut_text, run_cell
 from hil.campaign.executors import Executor, LocalExecutor
 from hil.progress import Progress, eta_text
 
-__all__ = ["CellRun", "CellSpec", "cell_from_result", "default_jobs", "run_cell", "run_cells"]
+__all__ = ["CellRun", "CellSpec", "cell_from_result", "default_jobs", "dut_text", "run_cell", "run_cells"]
 
 
 def default_jobs(mode: str) -> int:
@@ -69,7 +69,7 @@ def run_cells(cells: Sequence[CellSpec], jobs: int = 1, progress: Progress | Non
             c = cells[i]
             err = got if isinstance(got, BaseException) else TypeError(f"executor returned {type(got).__name__}")
             got = CellRun(c.condition, c.controller, "error", f"worker error: {type(err).__name__}: {err}",
-                          variant=c.variant)
+                          variant=c.variant, dut=dut_text(c))
         out[i] = got
         finished(i, got)
     return out  # type: ignore[return-value]
