@@ -39,6 +39,7 @@ def test_the_wheel_carries_every_data_file_and_the_entry_points(wheel):
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry).decode()
     assert "hil = hil.cli:main" in text and "hil = hil.pytest_plugin" in text
+    assert "[can.interface]" in text and "hil_udp = hil_shared.udp_interface:HilUdpMulticastBus" in text
     assert not any(n.startswith(("tests/", "test_campaigns/", "benchmarks/")) for n in names)
 
 
