@@ -22,12 +22,12 @@ def _verdict(v: Any) -> str:
     return {"pass": "pass", "fail": "FAIL", "error": "ERROR"}.get(str(v), "-")
 
 
-def cells_table(doc: Mapping[str, Any], out_dir: Path) -> TableModel:
+def cells_table(doc: Mapping[str, Any], campaign_dir: Path, out_dir: Path) -> TableModel:
     t = TableModel("cells", "Cells", ["firmware", "version", "condition", "seed", "plant", "faults", "run",
                                       "max N", "mean N", "rms N", "verdict", "why", "run directory"])
     for r in doc.get("rows") or []:
         m = r.get("measurements") or {}
-        link = Link(str(r.get("run_dir")), os.path.relpath(out_dir.parent / str(r["run_dir"]), out_dir)) \
+        link = Link(str(r.get("run_dir")), os.path.relpath(campaign_dir / str(r["run_dir"]), out_dir)) \
             if r.get("run_dir") else "-"
         t.rows.append([r.get("firmware"), r.get("firmware_version") or "-", r.get("condition"),
                        "-" if r.get("seed") is None else str(r.get("seed")), r.get("plant"), r.get("faults"),
@@ -52,9 +52,11 @@ def baseline_table(doc: Mapping[str, Any]) -> TableModel | None:
     return t
 
 
-def build_campaign_file_report(doc: Mapping[str, Any], campaign_dir: str | os.PathLike) -> Path:
-    """Write ``campaign_dir/report/index.html`` from the campaign document; returns its path."""
-    out_dir = Path(campaign_dir) / "report"
+def build_campaign_file_report(doc: Mapping[str, Any], campaign_dir: str | os.PathLike,
+                               out_dir: str | os.PathLike | None = None) -> Path:
+    """Write ``index.html`` (in ``out_dir``, default ``campaign_dir/report``) from the campaign document."""
+    campaign_dir = Path(campaign_dir).resolve()
+    out_dir = Path(out_dir).resolve() if out_dir is not None else campaign_dir / "report"
     out_dir.mkdir(parents=True, exist_ok=True)
     v = doc.get("verdict") or {}
     fw = "; ".join(f"{f.get('name')}: {' '.join(f.get('command') or []) or 'reference ' + str(f.get('controller'))}"
@@ -66,7 +68,7 @@ def build_campaign_file_report(doc: Mapping[str, Any], campaign_dir: str | os.Pa
              f"<p class='note'>file {html.escape(str(doc.get('campaign_file')))}; firmware {html.escape(fw)}; "
              f"mode {html.escape(str(doc.get('mode')))}; {doc.get('simulated_s')} s simulated in "
              f"{doc.get('wall_s')} s wall</p>",
-             render_table(cells_table(doc, out_dir))]
+             render_table(cells_table(doc, campaign_dir, out_dir))]
     bt = baseline_table(doc)
     if bt is not None:
         parts.append(render_table(bt))

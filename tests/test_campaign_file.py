@@ -257,3 +257,27 @@ def test_cli_plan_takes_firmware_args_after_the_double_dash_and_refuses_paper_fl
     assert "--controllers belong(s) to hil campaign paper" in capsys.readouterr().err
     assert main(["campaign", "paper", "--plan"]) == EXIT_CONFIG
     assert "--plan belong(s) to campaign files" in capsys.readouterr().err
+
+
+def test_hil_report_of_a_campaign_file_directory_shows_cells_and_baseline_side_by_side(tmp_path, capsys):
+    from hil.campaign.runner import FileCampaignVerdict, campaign_document
+    from hil.cli import main
+    from hil_shared.rundir import write_json
+
+    cf = load_campaign_file(write(tmp_path, MATRIX))
+    row = {"key": "acme/table1-1/s0/band-0/none", "firmware": "acme", "firmware_version": "2.0.0",
+           "condition": "table1-1", "seed": 0, "plant": "band-0", "faults": "none", "outcome": "pass",
+           "verdict": "fail", "reason": "baseline: max_force_error_N = 485.1 N (limit <= 1.05 x baseline = 386.8)",
+           "measurements": {"max_force_error_N": 485.1}, "run_dir": "cells/x/run-1",
+           "baseline": [{"name": "max_force_error_N", "limit": "max_force_error_N <= 1.05 x baseline",
+                         "value": 485.1, "baseline_value": 368.4, "bound": 386.82, "outcome": "fail", "why": ""}]}
+    doc = campaign_document(cf, [row], FileCampaignVerdict.of([row], "release/"),
+                            baseline={"source": "release/", "version": "1.4.0", "limits": [row["baseline"][0]["limit"]]})
+    (tmp_path / "night").mkdir()
+    write_json(tmp_path / "night" / "campaign.json", doc)
+    assert main(["report", str(tmp_path / "night")]) == 0
+    page = (tmp_path / "night" / "report" / "index.html").read_text()
+    assert "acme/table1-1/s0/band-0/none" in page and "Against the baseline release/" in page
+    assert "368.4" in page and "485.1" in page and "baseline firmware 1.4.0" in page
+    assert 'href="../cells/x/run-1"' in page
+    assert "campaign acme-nightly FAIL: 0/1 cells passed" in page

@@ -1,5 +1,8 @@
 """``hil report PATH [-o DIR]``: the report of a run directory, a campaign directory or a ``paper_table.json``.
 
+* a campaign-file directory (or its ``campaign.json``): every cell, and the baseline
+  comparisons side by side (:func:`reports.campaign_file.build_campaign_file_report`);
+
 * a run directory (or its ``result.json``): the single-run page, ``RUN_DIR/report/``
   by default (:func:`reports.run_report.build_run_report`);
 * a campaign directory (or its ``paper_table.json``): the campaign page,
@@ -45,7 +48,8 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def classify(path: Path) -> tuple[str, Path]:
-    """``("run", run_dir)`` or ``("campaign", table_or_dir)`` for a path ``hil report`` is given."""
+    """``("run", run_dir)``, ``("campaign", paper table)`` or ``("matrix", campaign.json)`` for a path."""
+    from hil.campaign.baseline import CAMPAIGN_DOCUMENT, CAMPAIGN_FORMAT
     from reports.campaign_table import CAMPAIGN_TABLE
 
     if not path.exists():
@@ -55,6 +59,8 @@ def classify(path: Path) -> tuple[str, Path]:
             return "run", path
         if (path / CAMPAIGN_TABLE).is_file():
             return "campaign", path / CAMPAIGN_TABLE
+        if (path / CAMPAIGN_DOCUMENT).is_file():
+            return "matrix", path / CAMPAIGN_DOCUMENT
         raise ConfigError(f"{path}: neither a run directory (no {RunDir(path).result.name}) nor a campaign "
                           f"directory (no {CAMPAIGN_TABLE})")
     if path.name == RunDir(path.parent).result.name:
@@ -62,6 +68,8 @@ def classify(path: Path) -> tuple[str, Path]:
     doc, problem = read_json_bounded(path)
     if problem is not None:
         raise ConfigError(f"{path}: {problem.split(': ', 1)[-1]}")
+    if isinstance(doc, dict) and doc.get("format") == CAMPAIGN_FORMAT:
+        return "matrix", path
     if isinstance(doc, dict) and isinstance(doc.get("rows"), list):
         return "campaign", path
     if isinstance(doc, dict) and str(doc.get("format", "")).startswith("hil.result/"):
@@ -86,6 +94,13 @@ def run(args: argparse.Namespace) -> int:
         res = load_result(target)  # a broken result.json is a config error before anything is written
         index = build_run_report(target, out, rrd=rs.rrd == "always" or (rs.rrd == "failed" and not res.passed),
                                  progress=lambda text: progress.line(f"hil report: {text}"))
+    elif kind == "matrix":
+        from reports.campaign_file import build_campaign_file_report
+
+        doc, problem = read_json_bounded(target)
+        if problem is not None or not isinstance(doc, dict):
+            raise ConfigError(f"{target}: {problem or 'not a campaign document'}")
+        index = build_campaign_file_report(doc, target.parent, out)
     else:
         from reports import build_report
 
