@@ -43,21 +43,13 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
+from host import cpu_probe_s  # benchmarks/ is sys.path[0] when a script there runs
+
 HERE = Path(__file__).resolve().parent
-
-
-def cpu_probe_s() -> float:
-    """Seconds a plain Python loop of 2 million additions takes here now (about 0.12 s on a quiet core)."""
-    t = time.perf_counter()
-    x = 0
-    for i in range(2_000_000):
-        x += i
-    return time.perf_counter() - t
 
 
 def dut_argv(dut: str, wait: str) -> list[str] | str:
@@ -156,12 +148,12 @@ def main(argv=None) -> int:
     for _ in range(args.repeat):
         here = {}
         for record, tag in ((True, "record"), (False, "no_record")):
-            here[f"load_{tag}"], here[f"probe_{tag}"] = os.getloadavg()[0], cpu_probe_s()
+            here[f"load_{tag}"], here[f"probe_{tag}"] = os.getloadavg()[0], cpu_probe_s(repeat=1)
             run = realtime_run(args.duration, record, args.dut, args.dut_wait, str(cpu), args.period_us)
             measures = measures or run["timing"]["realtime_measures"]
             placement = placement or run.get("placement")
             rounds[tag].append(_figures(run))
-        here["load_ct"], here["probe_ct"] = os.getloadavg()[0], cpu_probe_s()
+        here["load_ct"], here["probe_ct"] = os.getloadavg()[0], cpu_probe_s(repeat=1)
         ct = cyclictest(args.duration, cpu, args.period_us)
         if ct is not None:
             rounds["cyclictest"].append({**{k: ct[k] for k in ("p50", "p99", "p99_9", "max", "overruns")},
