@@ -18,6 +18,9 @@ the DUT went silent (heartbeat timeout), or stopped       error      heartbeat_t
 answering while its heartbeat stopped too                            command_timeout
 the model diverged                                        error      model_diverged
 the DUT exited non-zero after a finished run              error      dut_exit_code
+the rig's safety interlock tripped (over-pressure,        fail       rig_trip
+pressure floor, end stop, drive saturated too long):
+the plant was stopped as the rig's safety PLC would
 any measurement outside its limit, or a limited           fail       limits
 measurement without a finite value (unset, NaN, inf);
 a safe stop for a DUT fault or for steps the live DUT
@@ -206,6 +209,12 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
             text += f"; its stderr: {sup.dut_stderr_tail}"
         return error("dut_exit_code", text)
     failed = [m for m in measurements if m.outcome == "fail"]
+    if stop is not None and stop.reason == "rig_trip":
+        text = f"the rig's safety interlock tripped: {stop.text}"
+        others = [m.name for m in failed if m.name != "safe_stop"]
+        if others:
+            text += f"; also outside their limits: {', '.join(others)}"
+        return "fail", "rig_trip", f"rig_trip: {text}", Failure("rig_trip", text, step, t_s, None, "interlock")
     if failed:
         parts = [f"{m.name} = {_fmt(m.value, m.unit)} (limit {m.limit})" if unset_text(m.value) is None
                  else f"{m.name}: {unset_text(m.value)}, so its limit {m.limit} is not met" for m in failed]

@@ -45,6 +45,9 @@ class RunSettings:
                                            scopes=(H, E))
     faults: tuple = setting((), "extra fault tables, added to the condition's (as in a conditions file)",
                             kind="json", type=list, cli=False, scopes=(H, E))
+    interlock: bool = setting(True, "the emulated rig's safety interlock: over-pressure, chamber pressure floor, "
+                              "piston at an end stop, drive saturated too long stop the plant (the run fails: "
+                              "rig_trip); limits from the plant file's [interlock]", type=bool, scopes=(H, E))
     actuation_delay_steps: int = setting(0, "lockstep: apply the command answering step n-d in step n", type=int,
                                          min=0, max=1000, scopes=(H, E))
     lockstep_timeout_s: float = setting(10.0, "lockstep: wall time to wait for each answer before a safe stop "

@@ -3,19 +3,20 @@
 Each mutant (``test_campaigns/mutants/*.py``) is the reference PID firmware with
 one bug, run as its own DUT program through ``--dut-cmd`` in lockstep, exactly as
 a user's firmware would be.  It plays the paper conditions in the campaign's
-order, shortened to :data:`MUTANT_DURATION_S` (CI time), until one kills it (a
-run that ends ``fail``: the firmware missed a limit); it stops there.  Every run
+order, the saturation conditions after the first (:data:`SATURATION_CONDITIONS`),
+shortened to :data:`MUTANT_DURATION_S` (CI time), until one kills it (a run that
+ends ``fail``: the firmware missed a limit, or the rig's safety interlock tripped,
+``rig_trip``); it stops there.  Every run
 it makes must be judged (``pass`` or ``fail``): an ``error`` would mean the
 harness could not tell, which is no kill.  A mutant that no paper condition
 kills is a survivor and fails its test with the figures it reached.
 
-Latent bugs (``test_campaigns/mutants/latent/*.py``: no anti-windup, no clamp
-with a wrapping output stage) are not counted as mutants: they act only while a
-command is at its +-10 V limit, and the reference commands stay within about
-2 V of 10 V on the paper conditions, so no limit can tell them from the
-reference there.  Their test checks exactly that (the same figures as the
-control, no command at a limit), so a plant or controller change that makes
-them act shows up -- then they move back into the mutant set.
+Two bugs act only while a command is at its +-10 V limit (no anti-windup, no clamp
+with a wrapping output stage): the reference commands stay far from 10 V on the
+paper conditions, so there they behave exactly as the reference.  The saturation
+conditions (``sat-*`` in ``hil_shared/conditions.toml``: a force pulse beyond the
+drive's reach, a large fast disturbance) drive the commands to their limits and
+are judged by declared limits, so those two are killed like the rest.
 
 The controls: ``unmutated.py`` (the same wrapper, nothing broken) passes every
 condition a mutant was killed on, and ``wrong_step_echo.py --echo-modulo 1024``
@@ -44,15 +45,15 @@ HERE = Path(__file__).resolve().parent
 MUTANT_DIR = HERE / "mutants"
 CONTROL = "unmutated"
 ECHO_MUTANT = "wrong_step_echo"
-LATENT_DIR = MUTANT_DIR / "latent"
 #: every mutant program (the control and the shared module excluded)
 MUTANTS = sorted(p.stem for p in MUTANT_DIR.glob("*.py") if not p.stem.startswith("_") and p.stem != CONTROL)
-#: bugs that cannot act on the paper conditions, and why (see the module docstring); not counted as mutants
-LATENT = {
-    "integrator_windup": "the anti-windup acts only while a command is at its limit",
-    "wrapped_commands": "the missing clamp and the wrapping output stage act only beyond +-10 V",
-}
-CONDITIONS = load_campaign_data().conditions
+#: bugs that act only at a command limit: the saturation conditions are there for them
+SATURATION_BUGS = ("integrator_windup", "wrapped_commands")
+#: conditions that drive the commands to their limits (hil_shared/conditions.toml), judged by their own limits
+SATURATION_CONDITIONS = ("sat-force-pulse", "sat-disturbance")
+_PAPER = load_campaign_data().conditions
+#: the order a mutant plays them in: the first paper condition, the saturation conditions, the rest
+CONDITIONS = (_PAPER[0], *SATURATION_CONDITIONS, *_PAPER[1:])
 #: measurements a DUT process starved by the machine could fail too: not enough on their own for a kill
 LIVENESS = {"safe_stop", "answered_fraction"}
 ALL_CONDITIONS = os.environ.get("HIL_MUTANTS_ALL_CONDITIONS", "") not in ("", "0")
@@ -65,7 +66,7 @@ TIMEOUTS = dict(heartbeat_timeout_s=60.0, lockstep_timeout_s=30.0)
 
 
 def mutant_path(name: str) -> Path:
-    return (LATENT_DIR if name in LATENT else MUTANT_DIR) / f"{name}.py"
+    return MUTANT_DIR / f"{name}.py"
 
 
 def mutant_argv(name: str, *args: str) -> tuple[str, ...]:
@@ -77,8 +78,10 @@ def _docstring(name: str) -> str:
 
 
 def _cell(out: Path, name: str, condition: str, *args: str) -> CellSpec:
+    # a saturation condition plays its own length: its window is the recovery after the pulse
+    duration = None if condition in SATURATION_CONDITIONS else MUTANT_DURATION_S
     req = request_from_kwargs(condition, dut=list(mutant_argv(name, *args)), out=str(out / name),
-                              duration_s=MUTANT_DURATION_S, **TIMEOUTS)
+                              duration_s=duration, **TIMEOUTS)
     return CellSpec(condition, name + ("".join(args) and " " + " ".join(args)), req)
 
 
@@ -87,17 +90,15 @@ class MutantCampaign:
 
     def __init__(self, out: Path) -> None:
         self.out = out
-        self.runs: dict[str, list] = {m: [] for m in (*MUTANTS, *LATENT)}  # -> CellRuns in condition order
+        self.runs: dict[str, list] = {m: [] for m in MUTANTS}  # -> CellRuns in condition order
 
     def killed_on(self, mutant: str):
         return next((c for c in self.runs[mutant] if c.outcome == "fail"), None)
 
     def run(self) -> "MutantCampaign":
         jobs = default_jobs("lockstep")
-        for i, cond in enumerate(CONDITIONS):
-            # a latent bug plays the first condition only (the evidence), unless all are asked for
-            todo = [m for m in (*MUTANTS, *LATENT) if ALL_CONDITIONS or (self.killed_on(m) is None and
-                                                                        (m not in LATENT or i == 0))]
+        for cond in CONDITIONS:
+            todo = [m for m in MUTANTS if ALL_CONDITIONS or self.killed_on(m) is None]
             if not todo:
                 break
             for m, cell in zip(todo, run_cells([_cell(self.out, m, cond) for m in todo], jobs=jobs)):
@@ -106,13 +107,15 @@ class MutantCampaign:
 
     def matrix(self) -> str:
         lines = [f"{'mutant':<28} " + " ".join(f"{c:>9}" for c in CONDITIONS)]
-        for m in (*MUTANTS, *LATENT):
+        for m in MUTANTS:
             got = {c.condition: c.outcome for c in self.runs[m]}
-            lines.append(f"{m + (' (latent)' if m in LATENT else ''):<28} "
-                         + " ".join(f"{got.get(c, '-'):>9}" for c in CONDITIONS))
-        killed = sum(1 for m in MUTANTS if self.killed_on(m) is not None)
-        lines.append(f"kill rate: {killed}/{len(MUTANTS)} mutants killed on the paper conditions; "
-                     f"{len(LATENT)} latent bugs not counted ({', '.join(LATENT)}: no command reaches its limit there)")
+            lines.append(f"{m:<28} " + " ".join(f"{got.get(c, '-'):>9}" for c in CONDITIONS))
+        killed = [m for m in MUTANTS if self.killed_on(m) is not None]
+        errors = sum(1 for m in MUTANTS for c in self.runs[m] if c.outcome == "error")
+        passes = sum(1 for m in MUTANTS if self.killed_on(m) is None)
+        lines.append(f"kill rate: {len(killed)}/{len(MUTANTS)} mutants killed (paper and saturation conditions; "
+                     f"{errors} error, {passes} survived); by the interlock (rig_trip): "
+                     f"{sum(1 for m in killed if self.killed_on(m).result.reason_code == 'rig_trip')}")
         return "\n".join(lines)
 
 
@@ -130,9 +133,9 @@ def test_the_catalogue_has_every_kind_of_bug_and_says_what_each_breaks():
     for required in ("drive_sign", "valve1_sign", "valve2_sign", "gains_x10", "gains_x0_1", "swapped_pressures",
                      "pressure_unit_slip", "frozen_commands", "stale_inputs", "wrapped_commands",
                      "integrator_windup", ECHO_MUTANT):
-        assert required in MUTANTS or required in LATENT, required
-    assert len(MUTANTS) >= 8 and not set(MUTANTS) & set(LATENT)
-    for name in MUTANTS + list(LATENT) + [CONTROL]:
+        assert required in MUTANTS, required
+    assert len(MUTANTS) == 12
+    for name in MUTANTS + [CONTROL]:
         doc = _docstring(name)
         assert "What is broken" in doc or name == CONTROL, name
         assert "What a rig would show" in doc or name == CONTROL, name
@@ -141,9 +144,9 @@ def test_the_catalogue_has_every_kind_of_bug_and_says_what_each_breaks():
 @pytest.fixture(scope="module")
 def controls(mutant_campaign, hil_out):
     """The controls, run once: the wrapper with nothing broken on every condition a mutant played and was
-    killed on (or a latent bug played), and the StepEcho mutant with its bug taken out where it died."""
-    conditions = sorted({c.condition for m in (*MUTANTS, *LATENT) for c in mutant_campaign.runs[m]
-                         if c.outcome == "fail" or m in LATENT}, key=CONDITIONS.index)
+    killed on, and the StepEcho mutant with its bug taken out where it died."""
+    conditions = sorted({c.condition for m in MUTANTS for c in mutant_campaign.runs[m] if c.outcome == "fail"},
+                        key=CONDITIONS.index)
     cells = [_cell(hil_out / "controls", CONTROL, cond) for cond in conditions]
     echo = mutant_campaign.killed_on(ECHO_MUTANT)
     if echo is not None:
@@ -172,29 +175,29 @@ def test_mutant_is_killed_by_a_failed_limit_and_never_errors(mutant, mutant_camp
     assert killed is not None, (f"{mutant} SURVIVED every paper condition (no limit failed): {figures}. "
                                 f"What it breaks: {_docstring(mutant).splitlines()[0]}")
     failed = killed.result.failed_measurements()
-    assert failed and killed.result.reason_code == "limits" and killed.result.exit_code == 1
-    for m in failed:  # the failing measurements are named, with value and limit, in the reason
-        assert m.name in killed.reason and m.limit in killed.reason
+    assert failed and killed.result.reason_code in ("limits", "rig_trip") and killed.result.exit_code == 1
+    if killed.result.reason_code == "rig_trip":  # the rig's safety PLC stopped the plant: what and when
+        assert "interlock tripped" in killed.reason and " at t = " in killed.reason
+        assert killed.result.safe_stop.reason == "rig_trip"
+    else:
+        for m in failed:  # the failing measurements are named, with value and limit, in the reason
+            assert m.name in killed.reason and m.limit in killed.reason
     if mutant != ECHO_MUTANT:  # killed by what the bug did to the plant, not by a DUT that went quiet (a stall)
         assert {m.name for m in failed} - LIVENESS, (mutant, killed.reason)
 
 
 @pytest.mark.hil_campaign
-@pytest.mark.parametrize("mutant", sorted(LATENT))
-def test_a_latent_bug_behaves_exactly_as_the_reference_because_no_command_reaches_its_limit(
-        mutant, mutant_campaign, controls, hil_record_run):
-    runs = mutant_campaign.runs[mutant]
-    _check_judged(mutant, runs, hil_record_run)
-    for cell in runs:
-        control = controls[(CONTROL, cell.condition)].result
-        assert cell.outcome == "pass" == control.outcome, (mutant, cell.condition, cell.reason)
-        # why it survives: the reference never drives an actuator to its limit here ...
-        for name in ("drive_saturated_fraction", "valve_saturated_fraction"):
-            assert control.measurement(name).value == 0, (cell.condition, name, LATENT[mutant])
-        # ... so the bug never acts: the same figures, to the last digit of the 2 mV command steps
-        for name in ("max_force_error_N", "rms_force_error_N", "pressure_max_Pa", "low_chamber_pressure_mean_Pa"):
-            assert cell.result.measurement(name).value == pytest.approx(control.measurement(name).value,
-                                                                         rel=1e-9), (cell.condition, name)
+def test_the_kill_rate_counts_every_mutant_with_no_error_and_no_survivor(mutant_campaign):
+    line = mutant_campaign.matrix().splitlines()[-1]
+    assert line.startswith(f"kill rate: {len(MUTANTS)}/{len(MUTANTS)} mutants killed") and "0 error, 0 survived" in line
+
+
+@pytest.mark.hil_campaign
+def test_the_drive_sign_mutant_is_stopped_by_the_rig_interlock_within_a_second(mutant_campaign):
+    """A rig trips: the inverted drive pegs +10 V and the emulated safety PLC stops the plant, not the 4 s run."""
+    killed = mutant_campaign.killed_on("drive_sign")
+    assert killed is not None and killed.result.reason_code == "rig_trip", killed and killed.reason
+    assert killed.result.safe_stop.t_s < 1.0 and killed.result.steps.done < 1000
 
 
 @pytest.mark.hil_campaign

@@ -126,7 +126,9 @@ def test_dut_that_cannot_start_is_dut_start_failed(tmp_path):
 
 
 def test_dut_sending_nan_and_out_of_range_commands_is_saturated_and_counted(tmp_path):
-    r = _run(tmp_path, "bad_dut_nan.py", **PATIENT)
+    # the interlock off: this is about the plant taking any command for the whole run (with it on, the rig
+    # trips on the saturated drive after 0.5 s: tests/test_verdicts_cli.py)
+    r = _run(tmp_path, "bad_dut_nan.py", interlock=False, **PATIENT)
     assert r["outcome"] != "error" and r["steps"]["done"] == 1000, r["reason"]  # saturated, never NaN in the model
     act = r["actuators"]
     assert act is not None and sum(v for v in act.values()) >= 3 * (1000 - BAD_AT) * 0.9

@@ -252,3 +252,65 @@ def test_plant_and_nominal_overrides_are_declared_settings_that_rerun_repeats(tm
     assert json.loads((again / "run_spec.json").read_text())["reference"]["nominal_set"] == {"control.pump.kp": 0.0015}
     assert _result(again)["force_error"] == _result(run)["force_error"]  # lockstep: the same run again
     assert json.loads((again / "emulator.json").read_text())["plant_params"]["mass.m_t"] == 21.5
+
+
+# -- the rig trips like a rig ------------------------------------------------------------------
+
+DRIVE_SIGN = ROOT / "test_campaigns" / "mutants" / "drive_sign.py"
+
+
+def test_the_drive_sign_mutant_trips_the_rig_interlock_within_a_second(tmp_path, capsys):
+    rc = main(["run", "--condition", "table1-1", "--duration-s", "4", "--out", str(tmp_path), "-q", *PATIENT,
+               "--dut-cmd", sys.executable, str(DRIVE_SIGN)])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    r = _result(_only_run(tmp_path))
+    assert (r["outcome"], r["reason_code"]) == ("fail", "rig_trip")
+    assert r["safe_stop"]["reason"] == "rig_trip" and r["safe_stop"]["t_s"] < 1.0
+    assert r["steps"]["done"] < 1000  # stopped by the safety PLC, not after the 4 s
+    assert "rig_trip: the rig's safety interlock tripped: drive saturated: +10.00 V" in r["reason"]
+    assert " at t = 0." in r["reason"] and "FAIL: table1-1 drive_sign: rig_trip:" in err
+
+
+def test_without_the_interlock_the_same_firmware_runs_on_and_fails_its_limits(tmp_path, capsys):
+    rc = main(["run", "--condition", "table1-1", "--duration-s", "1.5", "--out", str(tmp_path), "-q", *PATIENT,
+               "--no-interlock", "--dut-cmd", sys.executable, str(DRIVE_SIGN)])
+    capsys.readouterr()
+    r = _result(_only_run(tmp_path))
+    assert rc == 1 and r["reason_code"] != "rig_trip" and r["steps"]["done"] > 1000, r["reason"]
+    assert r["settings"]["run"]["interlock"] is False
+
+
+def _interlock():
+    from plant_emulator.interlock import Interlock
+    from plant_emulator.model.params import load_plant_params
+
+    return Interlock(load_plant_params(), 1e-3)
+
+
+@pytest.mark.parametrize("p1,p2,x,what", [
+    (17.6e6, 5e5, 0.0, "over-pressure: p1 = 17.60 MPa > 17.50 MPa (relief setting + margin)"),
+    (5e5, -95e3, 0.0, "pressure floor: p2 = 6.3 kPa abs < 10.0 kPa abs"),
+    (5e5, 5e5, -0.0452, "end stop: piston at -45.2 mm, beyond +-45.0 mm"),
+])
+def test_each_interlock_limit_comes_from_the_rigs_data_and_trips_naming_what_and_when(p1, p2, x, what):
+    from plant_emulator.loop.records import Stop
+
+    il = _interlock()
+    il.check_state(10, 17.4e6, 1e5, 0.044)  # just inside every limit
+    with pytest.raises(Stop) as trip:
+        il.check_state(250, p1, p2, x)
+    assert trip.value.code == "rig_trip" and trip.value.text == f"{what} at t = 0.250 s"
+
+
+def test_the_drive_trips_only_when_held_at_its_limit_longer_than_declared():
+    from plant_emulator.loop.records import Stop
+
+    il = _interlock()
+    for k in range(500):  # 0.5 s at the limit: allowed
+        il.check_drive(k, 10.0)
+    il.check_drive(500, 9.99)  # a break resets the timer
+    for k in range(501, 1001):
+        il.check_drive(k, -10.0)
+    with pytest.raises(Stop, match=r"drive saturated: -10.00 V .* for 0.501 s > 0.5 s \(since t = 0.501 s\)"):
+        il.check_drive(1001, -10.0)

@@ -60,6 +60,11 @@ class StepMachinery:
         self.i_force = names.index("force_N")
         self.i_p1 = names.index("p1_Pa")
         self.i_p2 = names.index("p2_Pa")
+        self.i_xp = names.index("piston_position_m")
+        from plant_emulator.interlock import Interlock
+
+        # the rig's safety PLC (None when the run turns it off): trips raise Stop("rig_trip", ...)
+        self.interlock = Interlock(plant.params, settings.period_s) if settings.interlock else None
         self.stop_request = StopRequest()
         self.pending_command = -1
 
@@ -126,6 +131,8 @@ class StepMachinery:
         if rec is not None:
             rec.sample(step, log.t_s[step], tv[1:], s.p1_mV, s.p2_mV, s.ptank_mV, s.xL_mV, s.motor_speed_rpm,
                        log.force_ref_N[step], log.x_L_ref_m[step])
+        if send and self.interlock is not None:
+            self.interlock.check_state(step, tv[self.i_p1], tv[self.i_p2], tv[self.i_xp])
 
     def integrate(self, step: int, chosen) -> None:
         """Put the command chosen for ``step`` in the delay ring and integrate step ``step``."""
@@ -142,6 +149,8 @@ class StepMachinery:
         log.drive_V[step] = drive
         log.valve1_V[step] = v1
         log.valve2_V[step] = v2
+        if self.interlock is not None:
+            self.interlock.check_drive(step, drive)
         self.plant.step(drive, v1, v2, log.x_L_ref_m[step])
         log.steps_done = step + 1
         self.pending_command = step  # recorded after the next frames went out (off the critical path)

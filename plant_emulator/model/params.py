@@ -148,6 +148,13 @@ PLANT_SCHEMA = Schema(
         _k("sensors.adc_bits", "", 1, 24, "ADC resolution in bits", int),
         _k("sensors.adc_min", "mV", -1e4, 1e4, "ADC input range low end"),
         _k("sensors.adc_max", "mV", -1e4, 2e4, "ADC input range high end"),
+        # the rig's safety interlock (plant_emulator/interlock.py): what a rig's safety PLC trips on
+        _k("interlock.relief_margin_Pa", "Pa", 0.0, 2e7, "trip when a chamber pressure exceeds the relief setting by "
+           "more than this"),
+        _k("interlock.p_floor_abs_Pa", "Pa", 0.0, 1e5, "trip when a chamber pressure falls below this (absolute)"),
+        _k("interlock.endstop_margin_m", "m", 0.0, 0.05, "trip when the piston comes this close to an end stop"),
+        _k("interlock.drive_saturation_s", "s", 0.01, 60.0, "trip when the drive command stays at its +-10 V limit "
+           "longer than this"),
     ),
 )
 

@@ -1,20 +1,20 @@
-"""Latent bug: no saturation -- the output stage wraps around instead of clamping.
+"""Mutant: no saturation -- the output stage wraps around instead of clamping.
 
 What is broken: the PID loops do not clamp their outputs at +-10 V, and the
 command goes through a 16-bit fixed-point output stage that overflows: a command
 of 10.5 V comes out as -9.5 V (two's complement wrap instead of a clamp).  The
 integrators run without a limit too.  What a rig would show: whenever a loop
 asks for more than the actuator can give, the actuator jumps to the opposite
-limit -- a bang against the pump or valve stops and a pressure spike.  Where no
-command ever exceeds +-10 V the firmware behaves exactly as the reference: on
-the paper conditions it is latent (`test_campaigns/test_mutants.py`, LATENT).
+limit -- a bang against the pump or valve stops and a pressure spike.  No paper
+condition asks for more than +-10 V, so there it behaves exactly as the reference;
+the saturation conditions (``sat-*`` in conditions.toml) do, and kill it.
 """
 
 import math
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the mutants' shared module
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the mutants' shared module
 
 from _mutant import MutantFirmware, main
 
