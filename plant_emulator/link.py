@@ -20,7 +20,6 @@ The loop talks to it through methods only: :meth:`PlantLink.send_step`,
 
 from __future__ import annotations
 
-import os
 import time
 from typing import Callable
 
@@ -104,6 +103,7 @@ class PlantLink:
         self.answer_cmd = (0.0, 0.0, 0.0)
         self.answer_ns = 0
         self.answers_replaced = 0  # more than one command answered the same step
+        self.handled = 0  # frames handled, every kind (the starvation watch tells a flood from a slow host)
 
         # DUT heartbeat
         self.hb_state: int | None = None
@@ -211,6 +211,7 @@ class PlantLink:
 
     def handle(self, msg) -> None:
         """Decode, count and act on one received frame."""
+        self.handled += 1
         now = self.clock()
         d = self.proto.decode(msg)
         aid = msg.arbitration_id
@@ -265,7 +266,7 @@ class PlantLink:
     # ----------------------------------------------------------------- stats
     def capture_kernel_drops(self) -> None:
         """Read how many datagrams the kernel dropped on the bus socket (call before the bus closes)."""
-        self.kernel_rx_drops = socket_rx_drops(getattr(self.ep, "_fileno", -1))
+        self.kernel_rx_drops = self.ep.kernel_rx_drops()
 
     def heard_summary(self) -> str:
         """What the plant heard from the DUT side so far, for a start-up timeout's reason."""
@@ -299,21 +300,3 @@ class PlantLink:
         out["other"] = self.rx_other.as_dict()
         return out
 
-
-def socket_rx_drops(fileno: int) -> int | None:
-    """Datagrams the kernel dropped on UDP socket ``fileno`` (its ``drops`` column in /proc/self/net/udp6|udp)."""
-    try:
-        inode = str(os.fstat(fileno).st_ino)
-    except (OSError, TypeError, ValueError):
-        return None
-    for table in ("udp6", "udp"):
-        try:
-            with open(f"/proc/self/net/{table}") as fh:
-                lines = fh.read().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            cols = line.split()
-            if len(cols) > 12 and cols[9] == inode:
-                return int(cols[12])
-    return None
