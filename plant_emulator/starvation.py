@@ -34,7 +34,9 @@ several times what it costs on a quiet core). Or when the DUT sat idle (its CPU 
 (``ksoftirqd/N``, which carry network receive work when it is deferred) waited that long for a CPU, or the
 wake-up canary on the DUT's CPUs (:mod:`plant_emulator.canary`, a cyclictest at the DUT's priority + 1) woke
 that late. An emulator late because it was draining a DUT's flood of frames does not excuse the DUT; a DUT
-that computed through the window, or sat idle while its CPU answered wake-ups on time, missed by itself.
+that computed through the window, or sat idle while its CPU answered wake-ups on time, missed by itself, and so
+does one that held its CPU for :data:`BUSY_FRACTION` of the last :data:`SPIN_TICKS` periods (a spinning
+SCHED_FIFO task: the kernel's RT throttle, 95 % of each second, makes it wait).
 Involuntary context switches of the DUT (``nonvoluntary_ctxt_switches`` of ``/proc/PID/status``) are counted
 over the run, at its start and end.
 
@@ -60,6 +62,9 @@ BUSY_FRACTION = 0.9
 #: frames a period beyond which the emulator's lateness is its own work on a flood, not the host's (a run
 #: brings about one DutCommand a period and a heartbeat every 20)
 FLOOD_FRAMES_PER_PERIOD = 4
+#: a DUT whose CPU time over this many periods before a miss covers BUSY_FRACTION of them spins: the waits
+#: the kernel's RT throttle then imposes on it are its own doing
+SPIN_TICKS = 1000
 #: periods in a miss's window: the missed step's own and the one before it
 WINDOW_TICKS = 2
 #: the most misses listed one by one in the summary (the counts cover all of them)
@@ -325,12 +330,14 @@ class SchedWatch:
             window = (b - a) * p
             if self.shares_loop_cpu and dw is not None and ec is not None:
                 dw = max(0, dw - ec)
-            waiting = dw is not None and dw >= limit
+            # a DUT that held its CPU through the last second is throttled by the kernel (RT limit 95 %): its doing
+            spinning = (_delta(self.dut_cpu, max(0, b - SPIN_TICKS), b) or 0) >= BUSY_FRACTION * min(b, SPIN_TICKS) * p
+            waiting = dw is not None and dw >= limit and not spinning
             idle = dc is not None and dc < BUSY_FRACTION * window  # the DUT was not computing through it
             frames_held = idle and kw is not None and kw >= limit
             cw = (self.canary.late_during(int(self.t_ns[a]), int(self.t_ns[b]), int(limit))
                   if self.canary is not None and self.t_ns[a] >= 0 and self.t_ns[b] >= 0 else None)
-            frames_held = frames_held or (idle and bool(cw))
+            frames_held = (frames_held or (idle and bool(cw))) and not spinning
             flooded = (_delta(self.frames_in, a, b) or 0) > FLOOD_FRAMES_PER_PERIOD * (b - a)
             held = (ew is not None and ew >= limit) or (late is not None and late >= limit and not flooded)
             fig.update(dut_wait_us=_us(dw), dut_cpu_us=_us(dc), emulator_wait_us=_us(ew),

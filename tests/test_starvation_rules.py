@@ -38,6 +38,15 @@ def test_a_wait_the_kernel_credits_after_the_window_still_makes_the_miss_the_hos
     assert host["host_misses"] == host["dut_waiting_misses"] == 1
 
 
+def test_a_dut_spinning_at_fifo_is_throttled_by_its_own_doing_not_the_hosts():
+    w = _watch(1200)
+    w.dut_cpu[:] = np.arange(1200) * P  # it held its CPU all the time
+    w.dut_cpu[1101:] = w.dut_cpu[1100]  # then the kernel's RT throttle stopped it for 50 ms: queued, not running
+    w.dut_wait[1150:] = 50 * P
+    host = w.judge(np.array([1101]), np.zeros(1200), None)
+    assert host["host_misses"] == 0 and host["listed"][0]["dut_wait_us"] >= 500.0
+
+
 def test_a_dut_that_computed_through_its_window_missed_by_itself():
     w = _watch(20)
     w.dut_cpu[:] = np.arange(20) * P  # all of every period
