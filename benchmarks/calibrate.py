@@ -39,23 +39,27 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from dut_adapters.reference.control import PAPER_CONTROLLERS
 from hil_shared.conditions import PAPER_CONDITION_IDS, Condition, get_condition
 from hil_shared.metrics import force_error_stats, reduction_rate_pct
 
-PAPER = {  # condition -> controller -> (max N, mean N) from paper/experiments.md (None: not reported)
-    "table1-1": {"pid": (412.28, 216.63), "pt": (170.19, None)},
-    "table2-1": {"pid": (171.82, 61.19), "vl": (143.57, 44.40), "pl": (73.34, 22.27), "vlpl": (45.01, 12.38)},
-    "table2-2": {"pid": (247.81, 79.61), "vl": (179.31, 59.61), "pl": (106.26, 36.01), "vlpl": (64.25, 23.24)},
-    "table3-1": {"pid": (458.83, None), "fl": (254.90, None)},
-}
-#: the paper's reductions (max %, mean %) where it reports them per cell (None: not reported)
-PAPER_REDUCTIONS = {
-    ("table1-1", "pt"): (58.72, 71.42),
-    ("table2-1", "vl"): (16.44, 27.44), ("table2-1", "pl"): (57.32, 63.61), ("table2-1", "vlpl"): (73.80, 79.77),
-    ("table2-2", "vl"): (27.64, 25.12), ("table2-2", "pl"): (57.12, 54.77), ("table2-2", "vlpl"): (74.07, 70.81),
-    ("table3-1", "fl"): (44.44, None),
-}
-CONTROLLERS = ("pid", "pt", "vl", "pl", "vlpl", "fl")
+def _paper_figures() -> tuple[dict, dict]:
+    """The paper's figures as the campaign file states them (hil/campaign/paper.toml, [paper]): the one copy."""
+    from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, load_campaign_data
+
+    errors: dict[str, dict[str, tuple]] = {}
+    reductions: dict[tuple[str, str], tuple] = {}
+    for (cond, ctrl), fig in load_campaign_data(DEFAULT_CAMPAIGN_FILE).paper.items():
+        errors.setdefault(cond, {})[ctrl] = (fig.get("max_force_error_N"), fig.get("mean_force_error_N"))
+        if "max_reduction_pct" in fig or "mean_reduction_pct" in fig:
+            reductions[(cond, ctrl)] = (fig.get("max_reduction_pct"), fig.get("mean_reduction_pct"))
+    return errors, reductions
+
+
+#: condition -> controller -> (max N, mean N); (condition, controller) -> (max %, mean %) reductions (None: not reported)
+PAPER, PAPER_REDUCTIONS = _paper_figures()
+#: the paper's controller forms (the registry's), the ones the calibration runs
+CONTROLLERS = PAPER_CONTROLLERS
 TRACE_KEYS = ("drive_V", "valve1_V", "valve2_V", "p1_mV", "p2_mV", "ptank_mV", "xL_mV", "speed_rad_s",
               "p1_Pa", "p2_Pa", "x_L_m", "force_sensed_N")
 

@@ -120,6 +120,28 @@ class FitConfig:
     plant_cells: list[tuple[str, str]] = field(default_factory=list)
 
 
+def paper_figure(condition: str, controller: str, index: str, kind: str) -> float:
+    """The paper's figure a target aims at, from the campaign file (the one copy of the paper's numbers).
+
+    ``relative``: the cell's max or mean force error (N); ``reduction``: its reported reduction (%);
+    ``claim``: the bound the paper states for a group of conditions that includes this one (%).
+    """
+    from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, load_campaign_data
+
+    data = load_campaign_data(DEFAULT_CAMPAIGN_FILE)
+    if kind == "claim":
+        key = f"{index}_reduction_pct_min"
+        for claim in data.claims:
+            if claim.get("controller") == controller and condition in claim.get("conditions", ()) and key in claim:
+                return float(claim[key])
+        raise KeyError(f"no paper claim {key} for {condition}/{controller} in {data.path}")
+    key = f"{index}_force_error_N" if kind == "relative" else f"{index}_reduction_pct"
+    value = data.paper_figures(condition, controller).get(key)
+    if value is None:
+        raise KeyError(f"the paper reports no {key} for {condition}/{controller} ({data.path})")
+    return float(value)
+
+
 def load_config(path: str | Path = DEFAULT_CONFIG) -> FitConfig:
     """Read and check the fit's config file (parameters, targets, fixed values, optimizer settings)."""
     path = Path(path)
@@ -142,8 +164,13 @@ def load_config(path: str | Path = DEFAULT_CONFIG) -> FitConfig:
             raise ConfigError(f"{where}: param[{i}] {p!r}: {err}") from err
     targets = []
     for i, t in enumerate(doc.get("target", [])):
+        if "paper" in t:
+            raise ConfigError(f"{where}: target[{i}] {t!r}: the paper's figure is stated once, in the campaign file "
+                              f"(hil/campaign/paper.toml [paper]); remove 'paper' here")
         try:
-            tgt = Target(t["cell"][0], t["cell"][1], t["index"], float(t["paper"]), t["kind"], float(t["tolerance"]))
+            cond, ctrl = t["cell"][0], t["cell"][1]
+            tgt = Target(cond, ctrl, t["index"], paper_figure(cond, ctrl, t["index"], t["kind"]), t["kind"],
+                         float(t["tolerance"]))
         except (KeyError, TypeError, ValueError, IndexError) as err:
             raise ConfigError(f"{where}: target[{i}] {t!r}: {err}") from err
         if tgt.index not in ("max", "mean") or tgt.kind not in _TARGET_KINDS or not tgt.tolerance > 0:

@@ -65,3 +65,22 @@ def test_fit_config_loads_and_maps_the_unit_cube_into_the_bands():
     assert hi[ratio.key] == pytest.approx(ratio.hi * hi[ratio.of])
     assert set(cfg.fixed) <= set(lo)
     assert {("table2-1", "pid"), ("table2-1", "pl")} <= set(cfg.plant_cells)
+
+
+def test_the_paper_figures_come_from_the_campaign_file_alone(tmp_path):
+    """Calibration and campaign read one copy of the paper's numbers (hil/campaign/paper.toml [paper])."""
+    from hil.campaign.data import load_campaign_data
+
+    data = load_campaign_data()
+    for t in fit.load_config().targets:
+        if t.kind == "relative":
+            assert t.paper == data.paper_figures(t.condition, t.controller)[f"{t.index}_force_error_N"]
+        elif t.kind == "reduction":
+            assert t.paper == data.paper_figures(t.condition, t.controller)[f"{t.index}_reduction_pct"]
+    assert calibrate.PAPER["table2-1"]["vlpl"] == (data.paper_figures("table2-1", "vlpl")["max_force_error_N"],
+                                                   data.paper_figures("table2-1", "vlpl")["mean_force_error_N"])
+    assert set(calibrate.PAPER_REDUCTIONS) == {k for k, v in data.paper.items() if "max_reduction_pct" in v}
+    own = tmp_path / "fit.toml"
+    own.write_text(fit.DEFAULT_CONFIG.read_text().replace('index = "max"\n', 'index = "max"\npaper = 1.0\n', 1))
+    with pytest.raises(fit.ConfigError, match="stated once, in the campaign file"):
+        fit.load_config(own)

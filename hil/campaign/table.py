@@ -21,6 +21,7 @@ import math
 from hil.campaign.data import CampaignData, Threshold, UnreportedRule, band_text
 from hil.campaign.engine import CellRun
 from hil_shared.metrics import reduction_rate_pct
+from reports.tables import cell_verdict
 
 try:  # the paper-form / ours flag of a row (the registry of the reference controllers)
     from dut_adapters.reference.control import OUR_CONTROLLERS
@@ -283,11 +284,7 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
         band = r.get("band") or {}
         th_text = ",".join(f"{ix} {band_text(b)}" for ix, b in band.items()) if band else (
             "rule" if r.get("judged_by") == "rule" else "-")
-        cell = {"inside": "pass", "outside": "FAIL"}.get(r.get("verdict"), "-")
-        if r.get("judged_by") == "rule" and r.get("verdict"):
-            cell += " (rule)"
-        if r.get("verdict") is None and r.get("passed") is not None:  # rows of an older table
-            cell = "pass" if r.get("passed") else "FAIL"
+        cell = cell_verdict(r)  # the one label of a cell's verdict (the report's tables use it too)
         lines.append([r["condition"], r["controller"], r.get("form", "-"), r.get("outcome", "-"),
                       _fmt(r.get("max_force_error_N")), _fmt(r.get("paper_max_force_error_N")),
                       _fmt(r.get("mean_force_error_N")), _fmt(r.get("paper_mean_force_error_N")),
