@@ -19,7 +19,8 @@ drive's reach, a large fast disturbance) drive the commands to their limits and
 are judged by declared limits, so those two are killed like the rest.
 
 The controls: ``unmutated.py`` (the same wrapper, nothing broken) passes every
-condition a mutant was killed on, and ``wrong_step_echo.py --echo-modulo 1024``
+condition a mutant was killed on and both saturation conditions (reference figures in
+docs/results.md), and ``wrong_step_echo.py --echo-modulo 1024``
 (the protocol-layer mutant with its bug taken out) passes where that mutant was
 killed; the reference controllers pass every paper condition (the session's paper
 campaign cells, run once per session and shared with ``test_paper_campaign.py``).
@@ -143,10 +144,11 @@ def test_the_catalogue_has_every_kind_of_bug_and_says_what_each_breaks():
 
 @pytest.fixture(scope="module")
 def controls(mutant_campaign, hil_out):
-    """The controls, run once: the wrapper with nothing broken on every condition a mutant played and was
-    killed on, and the StepEcho mutant with its bug taken out where it died."""
-    conditions = sorted({c.condition for m in MUTANTS for c in mutant_campaign.runs[m] if c.outcome == "fail"},
-                        key=CONDITIONS.index)
+    """The controls, run once: the wrapper with nothing broken on every condition a mutant was killed on and
+    on every saturation condition, and the StepEcho mutant with its bug taken out where it died."""
+    # every saturation condition too: the reference must pass them for their limits to mean anything
+    conditions = sorted({c.condition for m in MUTANTS for c in mutant_campaign.runs[m] if c.outcome == "fail"}
+                        | set(SATURATION_CONDITIONS), key=CONDITIONS.index)
     cells = [_cell(hil_out / "controls", CONTROL, cond) for cond in conditions]
     echo = mutant_campaign.killed_on(ECHO_MUTANT)
     if echo is not None:
