@@ -37,20 +37,23 @@ _LAZY = {
 }
 
 
-def run(condition: Any, dut: Any = "pid", *, progress: bool = False, **settings: Any) -> "RunResult":  # noqa: F821
+def run(condition: Any, dut: Any = "pid", *, progress: bool = False, watch: Any = None,  # noqa: F821
+        **settings: Any) -> "RunResult":  # noqa: F821
     """Run one condition against a DUT and judge it; returns the :class:`RunResult` (also in ``result.json``).
 
     ``condition``: an id (``"table1-1"``, see ``hil conditions``) or a :class:`Condition`.
     ``dut``: a reference controller name, or your DUT's argv (a list, run without a
     shell).  ``settings``: any run setting by its declared name (``duration_s``,
     ``mode``, ``seed``, ``plant_set``, ``limit``, ``out``, ``bus=BusConfig(...)``,
-    ``nominal_set``, ...; ``docs/settings.md``).  Raises :class:`ConfigError` before
-    anything starts for anything invalid.
+    ``nominal_set``, ...; ``docs/settings.md``).  ``watch``: called with the run
+    directory before the run starts, its return value ``close()``d at the end (e.g.
+    ``lambda d: hil.live_view.LiveView(d, "rerun+http://127.0.0.1:9876/proxy")``).
+    Raises :class:`ConfigError` before anything starts for anything invalid.
     """
     from hil.runner import run as run_request
     from hil.spec import request_from_kwargs
 
-    return run_request(request_from_kwargs(condition, dut, **settings), progress=progress)
+    return run_request(request_from_kwargs(condition, dut, **settings), progress=progress, watch=watch)
 
 
 def load_run(path: Any) -> "RunResult":  # noqa: F821

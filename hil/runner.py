@@ -57,15 +57,22 @@ class _interruptible:
             signal.signal(signal.SIGTERM, self._old)
 
 
-def run(request: RunRequest, progress: bool | TextIO = False) -> RunResult:
+def run(request: RunRequest, progress: bool | TextIO = False, watch=None) -> RunResult:
     """Run ``request``; ``result.json`` is in the run directory whatever happened.
 
+    ``watch``: called with the run directory before the emulator starts; what it returns is
+    ``close()``d when the run's processes have ended (the live view, :mod:`hil.live_view`).
     Raises :class:`~hil_shared.errors.ConfigError` before anything starts (and before
     any directory is made) for an invalid request.
     """
     r = resolve(request)
     rd = RunDir.create(r.settings.out, f"{r.condition.id}-{r.dut.label()}")
-    return _run_resolved(r, rd, progress)
+    watcher = watch(rd.path) if watch is not None else None
+    try:
+        return _run_resolved(r, rd, progress)
+    finally:
+        if watcher is not None:
+            watcher.close()
 
 
 def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO) -> RunResult:

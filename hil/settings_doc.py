@@ -15,6 +15,7 @@ def tables() -> str:
     from hil.campaign.paper import CampaignSettings
     from hil.cli.diff import DiffSettings
     from hil.cli.export import ExportSettings
+    from hil.live_view import ViewSettings
     from hil.cli.report import ReportSettings
     from hil.history import TrendsSettings
     from hil.spec import DutChoice
@@ -25,6 +26,7 @@ def tables() -> str:
         ("Run settings (`hil run`, `hil.run(...)`, the emulator's spec.json)", RunSettings,
          "Scopes: flags of `hil run` are the harness-scoped ones; `hil emulate` takes the emulator-scoped ones."),
         ("The DUT choice (`hil run`)", DutChoice, ""),
+        ("Live view (`hil run --view`; docs/recording.md)", ViewSettings, ""),
         ("Reference DUT firmware (`python -m dut_adapters.reference`; `--nominal`, `--nominal-set` also on "
          "`hil run`)", ReferenceOptions, ""),
         ("DUT runtime (every runtime-based DUT: the reference DUT, the shared-library host, the test doubles)",

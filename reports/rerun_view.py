@@ -45,7 +45,8 @@ from hil_shared.errors import RecordingError
 from hil_shared.recording import Recording, read_recording
 from hil_shared.rundir import RunDir
 
-__all__ = ["make_rrd", "make_overlay_rrd", "log_recording", "view", "pick_truth_columns", "APPLICATION_ID"]
+__all__ = ["make_rrd", "make_overlay_rrd", "log_recording", "blueprint", "view", "pick_truth_columns", "has_display",
+           "APPLICATION_ID"]
 
 APPLICATION_ID = "pcds_hil"
 #: the timeline every entity is on: the recording's one time base in seconds (simulated time in
@@ -301,9 +302,14 @@ def _text_log(stream, rr, entity: str, rec: Recording, t_ns: np.ndarray, texts: 
 
 
 def _blueprint(rec: Recording):
+    return blueprint(rec.metadata)
+
+
+def blueprint(metadata: dict):
+    """The default layout of a run's rerun view (the recorded ``.rrd`` and the live view share it)."""
     import rerun.blueprint as rrb
 
-    md = rec.metadata
+    md = metadata
     title = " / ".join(str(md[k]) for k in ("condition", "controller", "mode") if k in md) or "run"
     return rrb.Blueprint(
         rrb.Vertical(
@@ -331,7 +337,8 @@ def _blueprint(rec: Recording):
     )
 
 
-def _has_display() -> bool:
+def has_display() -> bool:
+    """Whether a viewer window can open here (macOS, Windows, or DISPLAY / WAYLAND_DISPLAY set)."""
     if sys.platform in ("darwin", "win32"):
         return True
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
@@ -350,7 +357,7 @@ def view(run_dir: str | os.PathLike, open_viewer: bool | None = None) -> Path:
     """
     rrd = make_rrd(run_dir)
     if open_viewer is None:
-        open_viewer = _has_display()
+        open_viewer = has_display()
     if open_viewer:
         subprocess.Popen([*_rerun_command(), str(rrd)], start_new_session=True)
         print(f"opened {rrd} in the rerun viewer")

@@ -14,6 +14,7 @@ from dut_adapters.runtime.options import RuntimeOptions
 from hil_shared import settings
 from hil_shared.bus import BusConfig
 from hil_shared.errors import ConfigError
+from hil.live_view import ViewSettings
 from hil.campaign.executors import ExecutorSettings
 from hil.campaign.paper import CampaignSettings
 from hil.cli.diff import DiffSettings
@@ -82,7 +83,7 @@ def _declared_flags(*classes) -> set[str]:
 
 
 @pytest.mark.parametrize("command, classes", [
-    ("run", (RunSettings, DutChoice, ReferenceOptions)),
+    ("run", (RunSettings, DutChoice, ReferenceOptions, ViewSettings)),
     ("campaign", (CampaignSettings,)),
     ("diff", (DiffSettings,)),
     ("trends", (TrendsSettings,)),

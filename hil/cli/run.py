@@ -14,6 +14,7 @@ import json
 import sys
 
 from hil_shared import settings
+from hil_shared.errors import ConfigError
 from hil_shared.run_settings import RunSettings
 
 REFERENCE_FLAGS = ("nominal", "nominal_set")
@@ -29,6 +30,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print result.json instead of the summary")
     settings.add_arguments(p, DutChoice, title="DUT (give one of --controller, --dut-cmd, --dut-lib, --external; "
                            "default: the reference PID)")
+    from hil.live_view import ViewSettings
+
+    settings.add_arguments(p, ViewSettings, title="live view (rerun)")
 
 
 def request_from_args(args: argparse.Namespace):
@@ -48,7 +52,13 @@ def run(args: argparse.Namespace) -> int:
     from hil.result import summary_table, verdict_line
     from hil.runner import run as run_one
 
-    res = run_one(request_from_args(args), progress=not args.quiet)
+    from hil.live_view import LiveView, ViewSettings
+
+    view = settings.load(ViewSettings, args=args, use_env=False, where="hil run")
+    if view.connect and not view.view:
+        raise ConfigError("hil run: --connect streams the live view: give --view with it")
+    watch = (lambda run_dir: LiveView(run_dir, view.connect)) if view.view else None
+    res = run_one(request_from_args(args), progress=not args.quiet, watch=watch)
     if args.json:
         print(json.dumps(res.to_json(), indent=2))
     else:

@@ -354,3 +354,98 @@ def _decoded_tables(topics: dict[str, _Channel]) -> dict[str, Table]:
             cols["log_ns"] = np.asarray(ch.log_ns, dtype=np.int64)
             out[topic[len(TOPIC_PREFIX):]] = Table(cols)
     return out
+
+
+class RecordingTail:
+    """Follow a ``recording.mcap`` while its writer is still writing it (a live view).
+
+    Each :meth:`poll` reads the records that were completed since the last one (the
+    writer flushes whole chunks) and returns them as a :class:`Recording` of the new
+    rows only, with the metadata and truth names of the whole file, or None when
+    nothing new arrived.  A record cut off at the end of the file is read at the next
+    poll; a file that does not exist yet reads as nothing new.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.pos = 0
+        self.schemas: dict = {}
+        self.by_id: dict[int, _Channel] = {}
+        self.metadata: dict = {}
+        self.truth_names: tuple[str, ...] = ()
+        self.dbc: bytes | None = None
+        self.finished = False  # the footer was read: the writer is done
+
+    def poll(self) -> Recording | None:
+        from mcap.records import Attachment, Channel, Footer, Message, Schema
+        from mcap.stream_reader import StreamReader
+
+        try:
+            f = open(self.path, "rb")
+        except FileNotFoundError:
+            return None
+        except OSError as err:
+            raise RecordingError(f"RecordingTail: cannot open {str(self.path)!r}: {err}") from err
+        new = False
+        with f:
+            if self.pos == 0:
+                if f.read(8) != MAGIC:
+                    return None  # not even the magic yet (or not MCAP: a later poll says the same)
+                self.pos = 8
+            f.seek(self.pos)
+            try:
+                for rec in StreamReader(f, skip_magic=True, validate_crcs=True).records:
+                    if isinstance(rec, Message):
+                        ch = self.by_id.get(rec.channel_id)
+                        if ch is not None:
+                            ch.data.append(rec.data)
+                            ch.log_ns.append(rec.log_time)
+                            new = True
+                    elif isinstance(rec, Schema):
+                        self.schemas[rec.id] = rec
+                    elif isinstance(rec, Channel) and rec.id not in self.by_id:
+                        schema = self.schemas.get(rec.schema_id)
+                        dtype = (parse_ros1_schema(schema.data.decode())
+                                 if rec.message_encoding == "ros1" and schema is not None else None)
+                        self.by_id[rec.id] = _Channel(rec.topic, rec.message_encoding, dtype)
+                        if rec.topic == TOPIC_TRUTH and "truth_names" in rec.metadata:
+                            self.truth_names = tuple(json.loads(rec.metadata["truth_names"]))
+                    elif isinstance(rec, Attachment) and rec.name == DBC_ATTACHMENT:
+                        self.dbc = bytes(rec.data)
+                    elif isinstance(rec, Footer):
+                        self.finished = True
+                        break
+                    self.pos = f.tell()  # after a whole record (a chunk's messages come after the chunk was read)
+            except Exception:  # noqa: BLE001 - the record being written: read it at the next poll
+                pass
+        if not new:
+            return None
+        topics = {ch.topic: ch for ch in self.by_id.values()}
+        meta_ch = topics.get(TOPIC_METADATA)
+        if meta_ch is not None and meta_ch.data and not self.metadata:
+            self.metadata = json.loads(meta_ch.data[0])
+            self.truth_names = tuple(self.metadata.get("truth_names") or self.truth_names)
+        rec = self._recording(topics)
+        for ch in self.by_id.values():  # hand each row out once
+            ch.data, ch.log_ns = [], []
+        return rec
+
+    def _recording(self, topics: dict[str, _Channel]) -> Recording:
+        summary_ch = topics.get(TOPIC_SUMMARY)
+        summary_msg = json.loads(summary_ch.data[-1]) if summary_ch is not None and summary_ch.data else None
+        ev = topics.get(TOPIC_EVENTS)
+        return Recording(
+            path=self.path, metadata=self.metadata, truth_names=self.truth_names,
+            frames=_frame_table(topics.get(TOPIC_FRAMES), self.dbc),
+            truth=_step_table(topics.get(TOPIC_TRUTH), self.truth_names),
+            sensors=_step_table(topics.get(TOPIC_SENSORS), STEP_NAMES[TOPIC_SENSORS]),
+            setpoint=_step_table(topics.get(TOPIC_SETPOINT), STEP_NAMES[TOPIC_SETPOINT]),
+            command=_step_table(topics.get(TOPIC_COMMAND), STEP_NAMES[TOPIC_COMMAND], int_cols=("answered_step",)),
+            ticks=_tick_table(topics.get(TOPIC_TICK)),
+            events=[json.loads(d) for d in ev.data] if ev is not None else [],
+            summary=summary_msg.get("summary") if summary_msg else None,
+            truncated=False, truncation=None,  # a piece of a file being written is not a damaged file
+            message_counts={t: len(topics[t].data) if t in topics else 0 for t in TOPICS},
+            recorder_stats=summary_msg.get("recorder") if summary_msg else None,
+            decoded=_decoded_tables(topics),
+        )
