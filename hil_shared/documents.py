@@ -124,6 +124,11 @@ class EmulatorTiming:
     command_latency_us: dict[str, Any] | None = None
     actuation_delay_steps: int = 0
     realtime_measures: dict[str, Any] | None = None
+    #: realtime: who had the CPU around each missed deadline (``plant_emulator.starvation``; docs/timing.md)
+    host: dict[str, Any] | None = None
+    #: the run's t0 (bus opened) on the host's CLOCK_MONOTONIC, ns: ``t0_ns + event t_ns`` is comparable with
+    #: the harness's ``time.monotonic_ns()``
+    t0_ns: int | None = None
 
 
 @dataclass
@@ -169,6 +174,8 @@ class EmulatorSummary(Document):
     low_chamber_pressure_mean_Pa: float | None = None
     #: steps with each command (drive, valve1, valve2) at the +-10 V limit
     commands_at_limit: dict[str, int] | None = None
+    #: step / closed-loop frequency / disturbance-rejection figures the condition allows (hil_shared.response)
+    response: dict[str, Any] | None = None
     plant_params: dict[str, Any] | None = None
     plant_params_origin: Any = None
     bus: dict[str, Any] | None = None
@@ -301,6 +308,10 @@ class Measurement:
 class DutInfo:
     adapter: str | None = None
     label: str | None = None
+    #: the DUT's name as people know it (``--dut-name``; else the label)
+    name: str | None = None
+    #: the firmware's version (``--firmware-version``; else the one its report gives)
+    firmware_version: str | None = None
     controller: str | None = None
     argv: list[str] | None = None
     pid: int | None = None
@@ -362,6 +373,8 @@ class RunResult(Document):
     pressure_max_Pa: float | None = None
     actuators: dict[str, int] | None = None
     faults: dict[str, Any] | None = None
+    #: step response, closed-loop frequency response (Bode data), disturbance rejection (hil_shared.response)
+    response: dict[str, Any] | None = None
     emulator: dict[str, Any] = field(default_factory=dict)
     bus: dict[str, Any] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
