@@ -189,6 +189,7 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
     t0 = time.perf_counter_ns()
     try:
         if s.record and prep.run_dir is not None:
+            from plant_emulator.model.plant import recorded_truth
             from plant_emulator.recording import RunRecorder
 
             rec_path = rundir.RunDir(prep.run_dir).recording
@@ -200,8 +201,11 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
                          "in lockstep, that run clock in realtime", "versions": versions(),
                 # the run's start as a date (CAN log headers): the wall clock when the recording began
                 "start_unix_s": time.time(),
-            }, plant.TRUTH_NAMES[1:], batch_seconds=REALTIME_BATCH_S if s.mode == "realtime" else 0.05,
-                frame_signals="dbc", max_backlog=None if s.mode == "realtime" else 2000)
+                "recording_profile": s.recording_profile,
+            }, recorded_truth(s.recording_profile)[0],
+                batch_seconds=REALTIME_BATCH_S if s.mode == "realtime" else 0.05, frame_signals="dbc",
+                max_backlog=None if s.mode == "realtime" else 2000,
+                truth_type="float32" if s.recording_profile == "lean" else "float64")
             rec_info = {"path": rundir.RECORDING}
         endpoint = BusEndpoint(prep.bus, "plant")
         t0 = time.perf_counter_ns()
