@@ -21,6 +21,7 @@ class Progress:
         self.every_s = every_s
         self._last = 0.0
         self._shown = False
+        self._text = ""
 
     @classmethod
     def to(cls, progress: bool | TextIO | None, label: str = "") -> "Progress":
@@ -45,8 +46,11 @@ class Progress:
             text = f"{self.label}: step {step} {note}".rstrip()
         if self.tty:
             self.stream.write("\r\x1b[2K" + text)
+        elif text == self._text:  # a log, not a terminal: the same line once (was "starting" every 2 s)
+            return
         else:
             self.stream.write(text + "\n")
+        self._text = text
         self.stream.flush()
         self._shown = True
 

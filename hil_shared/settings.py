@@ -410,8 +410,9 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, *, scope: str | No
         else:
             if s.key.choices is not None:
                 kw["choices"] = s.key.choices
-                if s.metavar:
+                if s.metavar:  # argparse shows no choices behind a metavar: the help lists them
                     kw["metavar"] = s.metavar
+                    kw["help"] = f"{kw['help']} (one of: {', '.join(map(str, s.key.choices))})"
             else:
                 kw["metavar"] = s.metavar or ("FILE" if s.kind == "path" else _metavar(s))
         target.add_argument(flag, **kw)

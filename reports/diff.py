@@ -315,7 +315,7 @@ def diff_figure(run_a: str | os.PathLike, run_b: str | os.PathLike, d: RunDiff, 
     """Both runs overlaid: force (with F_ref), force error, p1, p2 and the three commands, each panel marked
     where that signal parts; the first signal to part is named in the title."""
     from hil_shared.rundir import RunDir
-    from reports.run_plots import pyplot, shade_window, thin
+    from reports.run_plots import fitted_title, pyplot, shade_window, thin
 
     sa, sb = _series(RunDir(run_a)), _series(RunDir(run_b))
     if sa is None or sb is None:
@@ -353,7 +353,8 @@ def diff_figure(run_a: str | os.PathLike, run_b: str | os.PathLike, d: RunDiff, 
     title = "no difference" if d.empty else f"outcome {d.outcome_a} -> {d.outcome_b}"
     if first is not None:
         title += f"; first to part: {first.name} at {first.parted_at_s:.3f} s"
-    fig.suptitle(f"{d.condition_a}: {labels[0]} vs {labels[1]} -- {title}", x=0.01, ha="left", fontsize=11,
+    fig.suptitle(fitted_title(fig, f"{d.condition_a}: {labels[0]} vs {labels[1]} -- {title}", 11), x=0.01,
+                 ha="left", fontsize=11,
                  color="#c62828" if d.worse else "black")
     fig.tight_layout(rect=(0, 0, 1, 0.98))
     out_png.parent.mkdir(parents=True, exist_ok=True)

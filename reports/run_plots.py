@@ -153,7 +153,8 @@ def run_figure(series: RunSeries, result: Any, out_png: Path, title: str) -> Pat
     outcome = str(getattr(result, "outcome", "?"))
     colour = OUTCOME_COLOURS.get(outcome, "black")
     reason = getattr(result, "reason", None)
-    fig.suptitle(f"{title}: {outcome.upper()}" + (f" ({reason})" if reason and outcome != "pass" else ""),
+    fig.suptitle(fitted_title(fig, f"{title}: {outcome.upper()}" + (f" ({reason})" if reason and outcome != "pass"
+                                                                     else ""), 12),
                  color=colour, fontsize=12, x=0.01, ha="left")
     if outcome != "pass":
         for ax in axes:
@@ -166,3 +167,11 @@ def run_figure(series: RunSeries, result: Any, out_png: Path, title: str) -> Pat
     fig.savefig(out_png, dpi=90)
     plt.close(fig)
     return out_png
+
+
+def fitted_title(fig, text: str, fontsize: float) -> str:
+    """``text`` wrapped onto lines that fit the figure's width (a long failure reason ran off the PNG)."""
+    import textwrap
+
+    chars = int(fig.get_size_inches()[0] * 72 / (fontsize * 0.55))  # ~0.55 em per character
+    return textwrap.fill(text, width=max(30, chars))

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from reports.paper import label
-from reports.run_plots import pyplot
+from reports.run_plots import fitted_title, pyplot
 
 
 def trend_figure(condition: str, trends: Sequence[Any], metrics: Sequence[str], out_png: Path, *,
@@ -70,9 +70,14 @@ def trend_figure(condition: str, trends: Sequence[Any], metrics: Sequence[str], 
                 ax.set_ylabel(metric, fontsize=8)
             if i == len(metrics) - 1:
                 ax.set_xlabel("session (night)", fontsize=8)
-    fig.suptitle(f"{condition}: metrics over sessions; green: recent median +- band ({band_pct:g} %, "
-                 f"at least {band_abs:g}); red X: regression", fontsize=10, x=0.01, ha="left")
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    from matplotlib.ticker import MaxNLocator
+
+    axes[-1][0].xaxis.set_major_locator(MaxNLocator(integer=True))  # sessions are counted: no "session 1.5"
+    title = (f"{condition}: metrics over sessions; green: recent median +- band ({band_pct:g} %, "
+             f"at least {band_abs:g}); red X: regression")
+    fitted = fitted_title(fig, title, 10)
+    fig.suptitle(fitted, fontsize=10, x=0.01, ha="left")
+    fig.tight_layout(rect=(0, 0, 1, 0.95 - 0.03 * fitted.count("\n")))
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=85)
     plt.close(fig)

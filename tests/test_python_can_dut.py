@@ -1,7 +1,7 @@
 """python-can's conventions: a DUT that calls ``can.Bus()`` joins the run's bus; a live run can be sniffed.
 
 The harness exports ``CAN_INTERFACE``, ``CAN_CHANNEL`` and ``CAN_CONFIG`` beside ``HIL_CAN_*``
-(``BusConfig.to_env``); tests/dut_python_can.py is a DUT written with plain python-can and
+(``BusConfig.to_env``); dut_adapters/examples/python_can_dut.py is a DUT written with plain python-can and
 cantools that relies on nothing else.  ``python -m can.logger`` on a run's fixed group and
 port records its frames (docs/dut.md, "Watching a run").
 """
@@ -67,7 +67,8 @@ def test_can_bus_without_arguments_hears_the_runs_bus(monkeypatch):
 
 
 def test_a_dut_that_only_calls_can_bus_runs_table1_1_to_the_end(tmp_path):
-    code, result, run_dir = hil_run(tmp_path, "--dut-cmd", sys.executable, str(HERE / "dut_python_can.py"))
+    code, result, run_dir = hil_run(tmp_path, "--dut-cmd", sys.executable, "-m",
+                                    "dut_adapters.examples.python_can_dut")
     assert code == 0, result.get("reason")
     assert passed(result)
     assert result["steps"]["done"] == result["steps"]["planned"] == 7000

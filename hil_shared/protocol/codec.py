@@ -89,6 +89,11 @@ class Protocol:
         except KeyError:
             raise ProtocolError(f"no message {name!r} in {self.path.name}; known: {', '.join(self._by_name)}") from None
 
+    def data_id(self, name: str) -> int:
+        """The E2E data id of message ``name`` (its ``E2EDataId`` DBC attribute; the frame id without one)."""
+        self.message(name)  # names the message in the error when unknown
+        return self._data_id[name]
+
     def frame_id(self, name: str) -> int:
         return self.message(name).frame_id
 

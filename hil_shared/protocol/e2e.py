@@ -54,6 +54,30 @@ def frame_crc(data_id: int, payload: bytes | bytearray) -> int:
     return crc ^ 0xFF
 
 
+def protect(data_id: int, payload: bytes | bytearray, counter: int) -> bytes:
+    """``payload`` (8 bytes or fewer) with the rolling ``counter`` in the low nibble of byte 1 and the CRC in byte 0.
+
+    What a sender does to every cyclic frame after packing its signals; ``data_id`` is the
+    message's ``E2EDataId`` (:meth:`hil_shared.protocol.codec.Protocol.data_id`).
+    """
+    data = bytearray(payload)
+    if len(data) < 2:
+        raise ValueError(f"protect: a protected frame has at least 2 bytes (CRC, counter), got {len(data)}")
+    data[1] = (data[1] & 0xF0) | (int(counter) % COUNTER_MODULO)
+    data[0] = frame_crc(data_id, data)
+    return bytes(data)
+
+
+def check(data_id: int, payload: bytes | bytearray) -> bool:
+    """Whether byte 0 of a received frame is the CRC of its data id and bytes 1..7."""
+    return len(payload) >= 2 and payload[0] == frame_crc(data_id, payload)
+
+
+def counter_of(payload: bytes | bytearray) -> int:
+    """The rolling counter of a frame (low nibble of byte 1)."""
+    return payload[1] & 0x0F
+
+
 class CounterMonitor:
     """Classifies each received rolling counter against the previous one.
 
