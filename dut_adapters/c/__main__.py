@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 
 from hil_shared.errors import HilError
@@ -40,6 +41,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="override one nominal parameter in reference_params.h (repeatable)")
     b.add_argument("--dbc", metavar="FILE", help="the protocol DBC (default: the packaged one)")
     b.add_argument("--cc", metavar="CC", help="C compiler (default: $CC, cc, gcc)")
+    b.add_argument("--cflags", default="", metavar="FLAGS",
+                   help="more compiler flags, after the kit's (-std=c11 -O2 -Wall -Wextra ...), e.g. --cflags='-DGAIN=2 -g'")
+    b.add_argument("-I", dest="include", action="append", default=[], metavar="DIR",
+                   help="a directory of your firmware's headers (repeatable)")
+    b.add_argument("--werror", action="store_true", help="treat the firmware's warnings as errors (-Werror)")
     b.add_argument("--json", action="store_true", help="print the products as one JSON object")
     d = sub.add_parser("doc", help="regenerate (or check) the generated sections of docs/dut.md and docs/c_dut_kit.md")
     d.add_argument("--write", action="store_true", help="rewrite the documents in place (default: check them)")
@@ -50,10 +56,13 @@ def main(argv: list[str] | None = None) -> int:
         return doc_main(["--write"] if args.write else [])
     try:
         result = build(args.out, firmware=args.firmware or (EXAMPLE_PID,), name=args.name, shared=not args.no_shared,
-                       nominal=args.nominal, nominal_set=dict(args.nominal_set) or None, dbc=args.dbc, cc=args.cc)
+                       nominal=args.nominal, nominal_set=dict(args.nominal_set) or None, dbc=args.dbc, cc=args.cc,
+                       extra_cflags=shlex.split(args.cflags), include_dirs=args.include, werror=args.werror)
     except HilError as err:
         print(f"python -m dut_adapters.c build: {err}", file=sys.stderr)
         return 2
+    for said in result.warnings:  # as the compiler printed them, so a build speaks like one
+        print(said, file=sys.stderr)
     products = {"executable": str(result.executable), "static_library": str(result.static_library),
                 "shared_library": str(result.shared_library) if result.shared_library else None,
                 "include_dir": str(result.include_dir), "digest": result.digest, "cached": result.cached,

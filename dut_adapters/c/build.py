@@ -61,6 +61,8 @@ class BuildResult:
     cached: bool
     compiler: str
     commands: tuple[str, ...] = field(default=(), compare=False)
+    #: the compiler's diagnostics (warnings) as it printed them, one entry per command that printed any
+    warnings: tuple[str, ...] = field(default=(), compare=False)
 
 
 def find_compiler(cc: str | None = None) -> str:
@@ -98,11 +100,14 @@ def _sha(*parts: bytes) -> str:
     return h.hexdigest()
 
 
-def _run(cmd: list[str], cwd: Path, log: list[str]) -> None:
+def _run(cmd: list[str], cwd: Path, log: list[str], warnings: list[str] | None = None) -> None:
     log.append(shlex.join(cmd))
     proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise BuildError(f"{shlex.join(cmd)} failed (exit {proc.returncode}):\n{(proc.stderr + proc.stdout).strip()}")
+    said = (proc.stderr + proc.stdout).strip()
+    if said and warnings is not None:
+        warnings.append(said)
 
 
 def _install(src: Path, dst: Path) -> None:
@@ -114,12 +119,16 @@ def _install(src: Path, dst: Path) -> None:
 
 def build(out_dir: str | Path, *, firmware: Sequence[str | Path] = (EXAMPLE_PID,), name: str | None = None,
           shared: bool = True, nominal: str | Path | None = None, nominal_set: Mapping[str, Any] | None = None,
-          dbc: str | Path | None = None, cc: str | None = None, extra_cflags: Sequence[str] = ()) -> BuildResult:
+          dbc: str | Path | None = None, cc: str | None = None, extra_cflags: Sequence[str] = (),
+          include_dirs: Sequence[str | Path] = (), werror: bool = False) -> BuildResult:
     """Build the kit and ``firmware`` (C sources) into ``out_dir``; see the module docstring.
 
     ``name`` defaults to the first source's stem (``pid_firmware``); ``shared`` also builds
     ``lib<name>.so`` from the firmware sources alone.  ``nominal``/``nominal_set`` choose the
     parameters written into ``reference_params.h``; ``dbc`` the protocol (default: the packaged one).
+    ``extra_cflags`` go after the kit's (``-Wall -Wextra`` included), ``include_dirs`` become ``-I``
+    (their headers are part of the cache key), ``werror`` turns the firmware's warnings into errors.
+    The compiler's warnings are in ``BuildResult.warnings`` (a cached build repeats them).
     """
     from hil_shared.protocol.codec import DEFAULT_DBC
 
@@ -138,6 +147,13 @@ def build(out_dir: str | Path, *, firmware: Sequence[str | Path] = (EXAMPLE_PID,
     compiler = find_compiler(cc)
     find_archiver()
     cflags = list(CFLAGS) + list(extra_cflags)
+    user_inc = []
+    for d in include_dirs:
+        d = Path(d).resolve()
+        if not d.is_dir():
+            raise ConfigError(f"C build: include directory {d} does not exist")
+        user_inc.append(d)
+    fw_flags = [f for d in user_inc for f in ("-I", str(d))] + (["-Werror"] if werror else [])
 
     import cantools
 
@@ -152,6 +168,8 @@ def build(out_dir: str | Path, *, firmware: Sequence[str | Path] = (EXAMPLE_PID,
     inputs += [p.read_bytes() for p in KIT_SOURCES]
     inputs += [p.name.encode() + b"\0" + p.read_bytes() for p in sources]
     inputs += [k.encode() + b"\0" + v.encode() for k, v in sorted(headers.items())]
+    inputs += [" ".join(fw_flags).encode()]
+    inputs += [str(h).encode() + b"\0" + h.read_bytes() for d in user_inc for h in sorted(d.rglob("*.h"))]
     digest = _sha(*inputs)
 
     out = Path(out_dir).resolve()
@@ -160,13 +178,15 @@ def build(out_dir: str | Path, *, firmware: Sequence[str | Path] = (EXAMPLE_PID,
     manifest = final / "manifest.json"
     cached = manifest.is_file()
     log: list[str] = []
+    warnings: list[str] = []
     if not cached:
         work = Path(tempfile.mkdtemp(prefix=f".build-{digest[:8]}-", dir=out))
         os.chmod(work, 0o755)
         try:
-            _compile(work, compiler, cflags, dbc_path, headers, sources, name, shared, log)
+            _compile(work, compiler, cflags, dbc_path, headers, sources, name, shared, log, fw_flags, warnings)
             (work / "manifest.json").write_text(json.dumps(
                 {"digest": digest, "name": name, "compiler": compiler, "cflags": cflags, "commands": log,
+                 "firmware_flags": fw_flags, "warnings": warnings,
                  "firmware": [str(s) for s in sources], "dbc": str(dbc_path)}, indent=2) + "\n")
             try:
                 os.rename(work, final)
@@ -176,7 +196,8 @@ def build(out_dir: str | Path, *, firmware: Sequence[str | Path] = (EXAMPLE_PID,
         finally:
             shutil.rmtree(work, ignore_errors=True)
     else:
-        log = list(json.loads(manifest.read_text()).get("commands", []))
+        done = json.loads(manifest.read_text())
+        log, warnings = list(done.get("commands", [])), list(done.get("warnings", []))
     exe, lib = out / name, out / "libhil_dut.a"
     _install(final / name, exe)
     _install(final / "libhil_dut.a", lib)
@@ -189,11 +210,12 @@ def build(out_dir: str | Path, *, firmware: Sequence[str | Path] = (EXAMPLE_PID,
     for header in sorted((final / "include").iterdir()):
         _install(header, include / header.name)
     return BuildResult(executable=exe, static_library=lib, include_dir=include, shared_library=so, digest=digest,
-                       cached=cached, compiler=compiler, commands=tuple(log))
+                       cached=cached, compiler=compiler, commands=tuple(log), warnings=tuple(warnings))
 
 
 def _compile(work: Path, cc: str, cflags: list[str], dbc: Path, headers: Mapping[str, str],
-             sources: list[Path], name: str, shared: bool, log: list[str]) -> None:
+             sources: list[Path], name: str, shared: bool, log: list[str], fw_flags: Sequence[str] = (),
+             warnings: list[str] | None = None) -> None:
     include = work / "include"
     include.mkdir()
     generate.generate_codec(dbc, include)
@@ -205,14 +227,14 @@ def _compile(work: Path, cc: str, cflags: list[str], dbc: Path, headers: Mapping
     objects = []
     for src in [*KIT_SOURCES, include / "pcds.c"]:
         obj = work / (src.stem + ".o")
-        _run([*ccv, *cflags, *inc, "-c", str(src), "-o", str(obj)], work, log)
+        _run([*ccv, *cflags, *inc, "-c", str(src), "-o", str(obj)], work, log, warnings)
         objects.append(obj)
     (include / "pcds.c").rename(work / "pcds.c")  # the include dir ships headers only
     _run([*shlex.split(find_archiver()), "rcs", str(work / "libhil_dut.a"), *map(str, objects)], work, log)
     fw_objects = []
     for i, src in enumerate(sources):
         obj = work / f"fw{i}_{src.stem}.o"
-        _run([*ccv, *cflags, *inc, "-c", str(src), "-o", str(obj)], work, log)
+        _run([*ccv, *cflags, *inc, *fw_flags, "-c", str(src), "-o", str(obj)], work, log, warnings)
         fw_objects.append(str(obj))
     _run([*ccv, "-o", str(work / name), *fw_objects, str(work / "libhil_dut.a"), "-lm"], work, log)
     if shared:
