@@ -18,6 +18,9 @@ the DUT went silent (heartbeat timeout), or stopped       error      heartbeat_t
 answering while its heartbeat stopped too                            command_timeout
 the model diverged                                        error      model_diverged
 the DUT exited non-zero after a finished run              error      dut_exit_code
+the rig's safety interlock tripped (over-pressure,        fail       rig_trip
+pressure floor, end stop, drive saturated too long):
+the plant was stopped as the rig's safety PLC would
 realtime: every failing measurement is one of the misses  error      host_overloaded
 (safe stop for unanswered steps, answered_fraction,
 missed_commands, overruns) and passes once the misses
@@ -227,6 +230,12 @@ def decide(summary: EmulatorSummary | None, summary_problem: str | None, report:
             text += f"; its stderr: {sup.dut_stderr_tail}"
         return error("dut_exit_code", text)
     failed = [m for m in measurements if m.outcome == "fail"]
+    if stop is not None and stop.reason == "rig_trip":
+        text = f"the rig's safety interlock tripped: {stop.text}"
+        others = [m.name for m in failed if m.name != "safe_stop"]
+        if others:
+            text += f"; also outside their limits: {', '.join(others)}"
+        return "fail", "rig_trip", f"rig_trip: {text}", Failure("rig_trip", text, step, t_s, None, "interlock")
     host = host_excuse(summary, sup, failed)
     if host is not None:
         return error("host_overloaded", host, step, t_s, "emulator")
