@@ -1,5 +1,5 @@
 """Every firmware gets the realtime treatment the reference gets (issue 19, item 6): a DUT that knows only
-python-can and cantools (``tests/dut_python_can.py``), started as ``--dut-cmd``, runs table1-1 in realtime
+python-can and cantools (``dut_adapters/examples/python_can_dut.py``), started as ``--dut-cmd``, runs table1-1 in realtime
 ten times in a row, placed by the harness (SCHED_FIFO 5 on the CPU the emulator's loop does not use).
 
 What is asserted, on purpose for a shared, loaded machine: no run is the firmware's ``fail`` (before, the
@@ -33,7 +33,8 @@ def test_a_python_can_only_firmware_is_never_failed_in_ten_realtime_runs_of_tabl
         load = os.getloadavg()[0]
         out = tmp_path / f"run{i}"
         code = main(["run", "--condition", "table1-1", "--mode", "realtime", "--duration", "10", "--out", str(out),
-                     "-q", "--startup-timeout-s", "120", "--dut-cmd", sys.executable, str(HERE / "dut_python_can.py")])
+                     "-q", "--startup-timeout-s", "120", "--dut-cmd", sys.executable, "-m",
+                     "dut_adapters.examples.python_can_dut"])
         (run_dir,) = out.iterdir()
         r = json.loads((run_dir / "result.json").read_text())
         outcomes[r["outcome"]] += 1
