@@ -78,19 +78,24 @@ class _interruptible:
             signal.signal(sig, old)
 
 
-def run(request: RunRequest, progress: bool | TextIO = False) -> RunResult:
+def run(request: RunRequest, progress: bool | TextIO = False, watch=None) -> RunResult:
     """Run ``request``; ``result.json`` is in the run directory whatever happened.
 
+    ``watch``: called with the run directory before the emulator starts; what it returns is
+    ``close()``d when the run's processes have ended (the live view, :mod:`hil.live_view`).
     Raises :class:`~hil_shared.errors.ConfigError` before anything starts (and before
     any directory is made) for an invalid request.
     """
     r = resolve(request)
     with _interruptible() as guard:  # from the moment the run directory exists, a signal is an operator stop
         rd = RunDir.create(r.settings.out, f"{r.condition.id}-{r.dut.label()}").hold()
+        watcher = watch(rd.path) if watch is not None else None
         try:
             return _run_resolved(r, rd, progress, guard)
         finally:
             rd.release()
+            if watcher is not None:
+                watcher.close()
 
 
 def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO, guard: "_interruptible") -> RunResult:

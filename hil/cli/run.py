@@ -14,6 +14,7 @@ import json
 import sys
 
 from hil_shared import settings
+from hil_shared.errors import ConfigError
 from hil_shared.run_settings import RunSettings
 
 REFERENCE_FLAGS = ("nominal", "nominal_set")
@@ -34,6 +35,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print result.json instead of the summary")
     settings.add_arguments(p, DutChoice, title="DUT (give one of --controller, --dut-cmd, --dut-lib, --external; "
                            "default: the reference PID)")
+    from hil.live_view import ViewSettings
+
+    settings.add_arguments(p, ViewSettings, title="live view (rerun)")
 
 
 def request_from_args(args: argparse.Namespace):
@@ -54,7 +58,12 @@ def run(args: argparse.Namespace) -> int:
     from hil.runner import run as run_one
 
     from hil.campaign.runner import FileCampaignSettings
+    from hil.live_view import LiveView, ViewSettings
 
+    view = settings.load(ViewSettings, args=args, use_env=False, where="hil run")
+    if view.connect and not view.view:
+        raise ConfigError("hil run: --connect streams the live view: give --view with it")
+    watch = (lambda run_dir: LiveView(run_dir, view.connect)) if view.view else None
     judging = settings.load(FileCampaignSettings, args=args, use_env=False, where="hil run")
     baseline = limits = None
     if judging.baseline:  # refused before the run starts when it cannot be read
@@ -63,10 +72,8 @@ def run(args: argparse.Namespace) -> int:
         baseline = load_baseline(judging.baseline)
         limits = relative_limits(judging.baseline_limit or DEFAULT_RELATIVE)
     elif judging.baseline_limit:
-        from hil_shared.errors import ConfigError
-
         raise ConfigError("hil run: --baseline-limit needs --baseline RUN_DIR")
-    res = run_one(request_from_args(args), progress=not args.quiet)
+    res = run_one(request_from_args(args), progress=not args.quiet, watch=watch)
     if baseline is not None:
         from hil.campaign.baseline import judge_run
 
