@@ -18,7 +18,10 @@ It reproduces one lockstep run (actuation delay 0) without the bus:
   (:func:`dut_adapters.runtime.node.command_mV`, 2 mV); the plant integrates
   ``[t_n, t_n + T]`` with them and the rig reference ``x_L_ref(t_n)``;
 * force error ``|F_ref(t_n) - F(t_n)|`` on the plant's true force over
-  ``t_n >= settle_s`` (:func:`hil_shared.metrics.force_error_stats`); with ``trace`` the
+  ``t_n >= settle_s`` (:func:`hil_shared.metrics.force_error_stats`), and the same
+  with the paper's force (``paper_max_N``, ``paper_mean_N``: F from the pressure
+  sensors through the paper's Butterworth, :func:`hil_shared.metrics.paper_force_N`,
+  as a run's ``paper_*_force_error_N`` measurements); with ``trace`` the
   arrays come back too, including the force the DUT computes from the raw
   sensor voltages through its calibration (``force_sensed_N``, F = A1 p1 - A2 p2);
 * the plant starts with ``reset(x_L0_m = x_L_ref(0))``, the references fade in over
@@ -40,7 +43,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hil_shared.conditions import PAPER_CONDITION_IDS, Condition, get_condition
-from hil_shared.metrics import force_error_stats, reduction_rate_pct
+from hil_shared.metrics import force_error_stats, paper_force_N, reduction_rate_pct
 
 PAPER = {  # condition -> controller -> (max N, mean N) from paper/experiments.md (None: not reported)
     "table1-1": {"pid": (412.28, 216.63), "pt": (170.19, None)},
@@ -94,7 +97,7 @@ def run_cell(condition: str | Condition, controller: str, plant_set: Mapping[str
         changes["seed"] = int(seed)
     if changes:
         cond = cond.with_overrides(**changes)
-    params = load_plant_params(overrides=dict(plant_set or {}))
+    params = load_plant_params(overrides=dict(plant_set or {}), rig=cond.rig)
     if nominal is None or isinstance(nominal, Mapping):
         nominal = load_nominal(None, nominal)
     cal = Calibration.from_nominal(nominal)
@@ -108,6 +111,7 @@ def run_cell(condition: str | Condition, controller: str, plant_set: Mapping[str
     plant = Plant(params, period_s, cond.seed)
     plant.reset(x_L0_m=float(x_ref[0]))
     force = np.empty(n)
+    p_mV = np.empty((2, n))
     log = {k: np.empty(n) for k in TRACE_KEYS} if trace else None
     to_pa = cal.pressure.to_si
     A1, A2 = nominal["cylinder.A1"], nominal["cylinder.A2"]
@@ -118,6 +122,7 @@ def run_cell(condition: str | Condition, controller: str, plant_set: Mapping[str
         s = plant.sensor_voltages()
         fr = round(F_ref[k] * 100.0) / 100.0
         p1_mV, p2_mV, pt_mV, xl_mV = round(s.p1_mV), round(s.p2_mV), round(s.ptank_mV), round(s.xL_mV)
+        p_mV[0, k], p_mV[1, k] = s.p1_mV, s.p2_mV
         rpm = round(s.motor_speed_rpm * 2.0) * 0.5
         volts = firmware.step(WireInputs(k, k * period_s, fr, p1_mV, p2_mV, pt_mV, xl_mV, rpm))
         d, v1, v2 = (command_mV(v) * 1e-3 for v in volts)
@@ -130,7 +135,12 @@ def run_cell(condition: str | Condition, controller: str, plant_set: Mapping[str
                 log[key][k] = value
         plant.step(d, v1, v2, float(x_ref[k]))
     stats = force_error_stats(t, F_ref, force, cond.settle_s)
-    stats.update(condition=cond.id, controller=controller)
+    # the paper's figure: F from the sensor voltages (the rig's true calibration) through the paper's Butterworth
+    gain, offset = params["sensors.p_gain"], params["sensors.p_offset"]
+    f_paper = paper_force_N((p_mV[0] - offset) / gain, (p_mV[1] - offset) / gain, params["cylinder.A1"],
+                            params["cylinder.A2"], period_s)
+    paper = force_error_stats(t, F_ref, f_paper, cond.settle_s)
+    stats.update(condition=cond.id, controller=controller, paper_max_N=paper["max_N"], paper_mean_N=paper["mean_N"])
     if trace:
         stats.update(t_s=t, force_ref_N=F_ref, force_N=force, **log)
     return stats

@@ -120,6 +120,20 @@ class FitConfig:
     plant_cells: list[tuple[str, str]] = field(default_factory=list)
 
 
+def parse_targets(rows, where: str) -> list[Target]:
+    """``[[target]]`` tables -> Targets; ConfigError naming the entry and what is allowed."""
+    targets = []
+    for i, t in enumerate(rows):
+        try:
+            tgt = Target(t["cell"][0], t["cell"][1], t["index"], float(t["paper"]), t["kind"], float(t["tolerance"]))
+        except (KeyError, TypeError, ValueError, IndexError) as err:
+            raise ConfigError(f"{where}[{i}] {t!r}: {err}") from err
+        if tgt.index not in ("max", "mean") or tgt.kind not in _TARGET_KINDS or not tgt.tolerance > 0:
+            raise ConfigError(f"{where}[{i}] {t!r}: index max|mean, kind {'|'.join(_TARGET_KINDS)}, tolerance > 0")
+        targets.append(tgt)
+    return targets
+
+
 def load_config(path: str | Path = DEFAULT_CONFIG) -> FitConfig:
     """Read and check the fit's config file (parameters, targets, fixed values, optimizer settings)."""
     path = Path(path)
@@ -140,15 +154,7 @@ def load_config(path: str | Path = DEFAULT_CONFIG) -> FitConfig:
                                 p.get("uncertainty"), p.get("uncertainty_factor")))
         except (KeyError, TypeError, ValueError) as err:
             raise ConfigError(f"{where}: param[{i}] {p!r}: {err}") from err
-    targets = []
-    for i, t in enumerate(doc.get("target", [])):
-        try:
-            tgt = Target(t["cell"][0], t["cell"][1], t["index"], float(t["paper"]), t["kind"], float(t["tolerance"]))
-        except (KeyError, TypeError, ValueError, IndexError) as err:
-            raise ConfigError(f"{where}: target[{i}] {t!r}: {err}") from err
-        if tgt.index not in ("max", "mean") or tgt.kind not in _TARGET_KINDS or not tgt.tolerance > 0:
-            raise ConfigError(f"{where}: target[{i}] {t!r}: index max|mean, kind {'|'.join(_TARGET_KINDS)}, tolerance > 0")
-        targets.append(tgt)
+    targets = parse_targets(doc.get("target", []), f"{where}: target")
     if not params or not targets:
         raise ConfigError(f"{where}: needs at least one [[param]] and one [[target]]")
     fixed = {k: float(v) for k, v in doc.get("fixed", {}).items()}

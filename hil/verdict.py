@@ -72,9 +72,10 @@ def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[s
     v: dict[str, Any] = {name: None for name in MEASUREMENTS}
     if summary is None or summary.error:
         return v
-    fe, fs = summary.force_error, summary.sensor_force_error
+    fe, fs, fp = summary.force_error, summary.sensor_force_error, summary.paper_force_error
     v.update(max_force_error_N=fe.max_N, mean_force_error_N=fe.mean_N, rms_force_error_N=fe.rms_N,
              sensor_max_force_error_N=fs.max_N, sensor_rms_force_error_N=fs.rms_N,
+             paper_max_force_error_N=fp.max_N, paper_mean_force_error_N=fp.mean_N,
              pressure_max_Pa=summary.pressure_max_Pa, pressure_min_Pa=summary.pressure_min_Pa,
              low_chamber_pressure_mean_Pa=summary.low_chamber_pressure_mean_Pa,
              safe_stop=0 if summary.safe_stop is None else 1)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -43,7 +44,8 @@ _PROFILE_KEYS = {
 }
 _REQUIRED = {"constant": {"value"}, "sine": {"amplitude", "frequency_Hz"}, "step": {"value", "at_s"}, "points": {"t_s", "values"}}
 _CONDITION_KEYS = {"table", "description", "duration_s", "settle_s", "ramp_s", "seed", "force", "disturbance", "faults",
-                   "limits"}
+                   "limits", "rig"}
+_RIG_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
 #: the largest values a condition may ask for (beyond them a file is wrong, not ambitious)
 MAX_DURATION_S = 86_400.0
 MAX_FORCE_N = 1.0e6
@@ -111,6 +113,9 @@ class Condition:
     faults: tuple[Mapping[str, Any], ...] = ()
     #: acceptance limits of this condition (on top of :data:`hil_shared.limits.DEFAULT_LIMITS`)
     limits: tuple = ()
+    #: the rig the plant emulates for it: a rig name the emulator knows (plant_emulator/model/rigs.toml);
+    #: "default" is the plant file alone, "paper" the paper's rig (drain-only valves, tank held at 5 bar)
+    rig: str = "default"
     #: the file it was read from (for error messages; not part of its identity)
     source: str = field(default="", compare=False)
 
@@ -142,6 +147,7 @@ class Condition:
             "disturbance": self.disturbance.as_dict(),
             "faults": [dict(f) for f in self.faults],
             "limits": [lim.text() for lim in self.limits],
+            "rig": self.rig,
         }
 
     def force_demand_N(self) -> float:
@@ -224,6 +230,9 @@ def condition_from_dict(cid: str, table: Mapping[str, Any], where: str, *, check
     tab = table.get("table")
     if tab is not None and (isinstance(tab, bool) or not isinstance(tab, int)):
         raise ConfigError(f"{here}.table = {tab!r}: expected an integer")
+    rig = table.get("rig", "default")
+    if not isinstance(rig, str) or not _RIG_NAME.match(rig):
+        raise ConfigError(f"{here}.rig = {rig!r}: expected a rig name (letters, digits, '-', '_'), e.g. \"paper\"")
     from hil_shared.limits import limits_from_table
 
     return Condition(
@@ -239,6 +248,7 @@ def condition_from_dict(cid: str, table: Mapping[str, Any], where: str, *, check
         description=str(table.get("description", "")),
         faults=tuple(dict(f) for f in faults),
         limits=limits_from_table(table.get("limits", {}), f"{here}.limits"),
+        rig=rig,
     )
 
 

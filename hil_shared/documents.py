@@ -158,6 +158,9 @@ class EmulatorSummary(Document):
     #: the same figures for the force computed from the pressure-sensor voltages (F = A1 p1 - A2 p2,
     #: through the plant's true sensor calibration): what the rig measured
     sensor_force_error: ForceError = field(default_factory=ForceError)
+    #: the paper's force measurement: the same sensors, each pressure through the paper's 2nd-order
+    #: Butterworth (hil_shared.metrics.paper_force_N); the campaign compares these with the paper
+    paper_force_error: ForceError = field(default_factory=ForceError)
     force_demand_N: float | None = None
     timing: EmulatorTiming | None = None
     final_commands_V: dict[str, float] = field(default_factory=dict)
@@ -354,6 +357,7 @@ class RunResult(Document):
     dut: DutInfo = field(default_factory=DutInfo)
     force_error: ForceError = field(default_factory=ForceError)
     sensor_force_error: ForceError = field(default_factory=ForceError)
+    paper_force_error: ForceError = field(default_factory=ForceError)
     steps: Steps = field(default_factory=Steps)
     safe_stop: SafeStop | None = None
     timing: dict[str, Any] = field(default_factory=dict)

@@ -27,6 +27,10 @@ MEASUREMENTS: dict[str, tuple[str, str]] = {
     "rms_force_error_N": ("N", "RMS of F_ref - F over the metrics window"),
     "sensor_max_force_error_N": ("N", "largest force error with F from the pressure sensors (what a rig measures)"),
     "sensor_rms_force_error_N": ("N", "RMS force error with F from the pressure sensors"),
+    "paper_max_force_error_N": ("N", "largest force error with F = A1 p1 - A2 p2 from the pressure sensors after the "
+                                     "paper's 2nd-order Butterworth (hil_shared.metrics.paper_force_N): the paper's "
+                                     "own figure, the one compared with it"),
+    "paper_mean_force_error_N": ("N", "mean force error with the paper's F (as paper_max_force_error_N)"),
     "pressure_max_Pa": ("Pa", "highest true chamber pressure over the run"),
     "pressure_min_Pa": ("Pa", "lowest true chamber pressure over the run (absolute)"),
     "low_chamber_pressure_mean_Pa": ("Pa", "mean over the metrics window of min(p1, p2), the chamber the valve "

@@ -23,6 +23,8 @@ import numpy as np
 
 __all__ = [
     "force_error_stats",
+    "paper_force_N",
+    "PAPER_FORCE_FILTER_HZ",
     "percentiles",
     "latency_stats_us",
     "lateness_stats_us",
@@ -41,6 +43,40 @@ def _f(value) -> float | None:
     """A JSON-ready float (None for NaN/inf)."""
     value = float(value)
     return value if math.isfinite(value) else None
+
+
+#: the paper's force measurement filters each chamber pressure with a second-order Butterworth low pass
+#: (Sec. IV-A: "the second order Butterworth filtering method is used to filter the collected signal");
+#: the cutoff is the reference firmware's pressure filter (dut_adapters/reference: 150 Hz at 1 kHz)
+PAPER_FORCE_FILTER_HZ = 150.0
+
+
+def paper_force_N(p1_Pa: np.ndarray, p2_Pa: np.ndarray, A1_m2: float, A2_m2: float, period_s: float,
+                  cutoff_Hz: float = PAPER_FORCE_FILTER_HZ) -> np.ndarray:
+    """The force as the paper computes it: ``F = A1 p1 - A2 p2`` from the measured chamber pressures (eq. 24).
+
+    Each pressure passes a causal 2nd-order Butterworth low pass at ``cutoff_Hz`` (bilinear,
+    prewarped), started at rest on its first sample, as the paper's controller filters its
+    sensor signals.  Non-finite samples propagate (a diverged run stays non-finite).
+    """
+    from scipy import signal
+
+    p1 = np.asarray(p1_Pa, dtype=float)
+    p2 = np.asarray(p2_Pa, dtype=float)
+    if p1.shape != p2.shape:
+        raise ValueError(f"paper_force_N: shapes differ: p1 {p1.shape}, p2 {p2.shape}")
+    if p1.size == 0:
+        return np.zeros(0)
+    nyquist = 0.5 / period_s
+    if not 0.0 < cutoff_Hz < nyquist:
+        raise ValueError(f"paper_force_N: cutoff {cutoff_Hz} Hz must lie in (0, {nyquist:g}) Hz at period {period_s} s")
+    b, a = signal.butter(2, cutoff_Hz / nyquist)
+    zi = signal.lfilter_zi(b, a)
+    out = []
+    for p in (p1, p2):
+        first = p[0] if math.isfinite(p[0]) else 0.0
+        out.append(signal.lfilter(b, a, p, zi=zi * first)[0])
+    return A1_m2 * out[0] - A2_m2 * out[1]
 
 
 def force_error_stats(

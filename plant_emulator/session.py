@@ -76,7 +76,7 @@ def prepare(spec: EmulatorSpec, overrides: RunSettings | None = None) -> Prepare
 
     s = overrides or settings.load(RunSettings, file_values=spec.settings, use_env=False, where="spec.json settings")
     cond = condition_from_document(spec.condition, "spec.json condition")
-    params = load_plant_params(s.plant_params, dict(s.plant_set) or None)
+    params = load_plant_params(s.plant_params, dict(s.plant_set) or None, rig=cond.rig)
     n = int(round(cond.duration_s / s.period_s))
     if n < 1:
         raise ConfigError(f"duration_s = {cond.duration_s} is shorter than one period_s = {s.period_s}")
@@ -101,6 +101,11 @@ def summarize(prep: Prepared, log, out, link, plant, rt: dict | None, recording:
     gain, offset = pv["sensors.p_gain"], pv["sensors.p_offset"]
     f_sensor = (pv["cylinder.A1"] * (log.p1_mV[:k] - offset) - pv["cylinder.A2"] * (log.p2_mV[:k] - offset)) / gain
     fs = metrics.force_error_stats(log.t_s[:k], log.force_ref_N[:k], f_sensor, cond.settle_s)
+    # the paper's measurement: the same pressures through the paper's 2nd-order Butterworth
+    to_pa = lambda mv: (mv - offset) / gain  # noqa: E731
+    f_paper = metrics.paper_force_N(to_pa(log.p1_mV[:k]), to_pa(log.p2_mV[:k]), pv["cylinder.A1"], pv["cylinder.A2"],
+                                    s.period_s)
+    fp = metrics.force_error_stats(log.t_s[:k], log.force_ref_N[:k], f_paper, cond.settle_s)
     wall_s = max(0.0, (out.wall_end_ns - out.wall_start_ns) * 1e-9)
     sim_s = k * s.period_s
     realtime = s.mode == "realtime"
@@ -118,6 +123,7 @@ def summarize(prep: Prepared, log, out, link, plant, rt: dict | None, recording:
         seed=cond.seed, steps=Steps(planned=log.n, done=k, answered=int(np.count_nonzero(log.answered[:k]))),
         duration_s=sim_s, wall_s=wall_s, realtime_factor=(sim_s / wall_s) if wall_s > 0 and k else None,
         force_error=_force_error(fe, cond.settle_s), sensor_force_error=_force_error(fs, cond.settle_s),
+        paper_force_error=_force_error(fp, cond.settle_s),
         force_demand_N=cond.force_demand_N(),
         timing=EmulatorTiming(
             period_s=s.period_s,

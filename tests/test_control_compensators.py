@@ -93,13 +93,12 @@ def test_ideal_compensators_cancel_their_disturbance_path(nominal, name):
     s = 2j * math.pi * f
     g = np.polyval(num, s) / np.polyval(den, s)
     H = lambda tf: np.polyval(tf.num, s) / np.polyval(tf.den, s)  # noqa: E731
-    Zs = np.polyval(lm.Z_poly(lp), s)
     exact = {
         "G_xc1": H(lm.G1x(lp)) / H(lm.G1v(lp)),
-        # compound-drive cut: only the leakage part C_ce Z of G1p / G2p (docs/controllers.md)
-        "G_pc1": lp.C_ce * Zs / H(lm.G1v(lp)),
+        # as printed (eqs. 36, 49): the whole G1p / G2p path, with its A1 A2 s term
+        "G_pc1": H(lm.G1p(lp)) / H(lm.G1v(lp)),
         "G_xc2": H(lm.G2x(lp)) / H(lm.G2v(lp)),
-        "G_pc2": lp.C_ce * Zs / H(lm.G2v(lp)),
+        "G_pc2": H(lm.G2p(lp)) / H(lm.G2v(lp)),
         "G_xc3": H(lm.G3x(lp)) / H(lm.G3v(lp)),
         "G_ff1": 1 / H(lm.P1_over_Ug(lp)),
         "G_ff2": 1 / H(lm.P2_over_Ug(lp)),
@@ -108,41 +107,110 @@ def test_ideal_compensators_cancel_their_disturbance_path(nominal, name):
     np.testing.assert_allclose(np.abs(g / exact), 1.0, atol=0.02)
 
 
-@pytest.mark.parametrize("name, paper, path", [("G_pc1_paper", "G1p", "G1v"), ("G_pc2_paper", "G2p", "G2v")])
-def test_paper_pressure_compensators_kept_for_reference_cancel_their_path(nominal, name, paper, path):
+@pytest.mark.parametrize("name, K_index", [("G_pc1_leakage", 0), ("G_pc2_leakage", 1)])
+def test_our_leakage_pressure_compensators_keep_only_the_leakage_path(nominal, name, K_index):
+    """vlpl+ / fl+ (ours): C_ce Z / G_iv, the printed G_ip without its A1 A2 s term."""
     lp = nominal.linear()
     num, den = getattr(comp, name)(lp)
     s = 2j * math.pi * np.array([0.05, 0.2])
-    H = lambda tf: np.polyval(tf.num, s) / np.polyval(tf.den, s)  # noqa: E731
-    exact = H(getattr(lm, paper)(lp)) / H(getattr(lm, path)(lp))
+    Gv = (lm.G1v if K_index == 0 else lm.G2v)(lp)
+    exact = lp.C_ce * np.polyval(lm.Z_poly(lp), s) / (np.polyval(Gv.num, s) / np.polyval(Gv.den, s))
     np.testing.assert_allclose(np.abs(np.polyval(num, s) / np.polyval(den, s) / exact), 1.0, atol=0.02)
 
 
-def test_valve_position_compensators_leave_the_pump_share_when_pl_is_on(nominal):
+def test_printed_pressure_compensator_eq38_truncated(nominal):
+    """G_pc1 = trunc2[(m C_ce s^2 + (B_p C_ce + A1 A2) s + K C_ce) v(s)] / (K_axv K1 Z): eq. 38's numerator, cut at s^2."""
+    lp = nominal.linear()
+    K1, K2 = lm.flow_gains(lp)
+    w, z = lp.omega_v, lp.zeta_v
+    m, B, K, C = lp.m_t, lp.B_p, lp.K, lp.C_ce
+    a = lp.A1 * lp.A2
+    expected = [m * C + (B * C + a) * 2 * z / w + K * C / w**2, B * C + a + 2 * z * K * C / w, K * C]
+    num, den = comp.G_pc1(lp)
+    np.testing.assert_allclose(num, expected, rtol=1e-12)
+    np.testing.assert_allclose(den, lp.K_axv * K1 * np.array([m, B, K]), rtol=1e-12)
+    num2, den2 = comp.G_pc2(lp)  # eq. 51 with eq. 49's K2 (printed with K1's G1v)
+    np.testing.assert_allclose(num2, expected, rtol=1e-12)
+    np.testing.assert_allclose(den2, lp.K_axv * K2 * np.array([m, B, K]), rtol=1e-12)
+
+
+def test_paper_forms_use_the_printed_areas_and_ours_leave_the_pump_share(nominal):
+    """Eqs. 40 and 52 with A_p1 = A1, A_p2 = A2 in vl, vlpl, fl; vlpl+ / fl+ (ours) subtract the pump's share."""
     lp = nominal.linear()
     a_p = comp.pump_share_area(lp)
     assert lp.A2 < a_p < lp.A1
     K1, K2 = lm.flow_gains(lp)
-    vl = make_controller("vl", nominal, DT)
-    vlpl = make_controller("vlpl", nominal, DT)
-    assert vl.pump_area == 0.0 and vlpl.pump_area == pytest.approx(a_p)
-    np.testing.assert_allclose(vl.comps["G_xc1"].num_g[-2], lp.A1 / (lp.K_axv * K1))
-    np.testing.assert_allclose(vlpl.comps["G_xc1"].num_g[-2], (lp.A1 - a_p) / (lp.K_axv * K1))
-    np.testing.assert_allclose(vlpl.comps["G_xc2"].num_g[-2], (lp.A2 - a_p) / (lp.K_axv * K2))
+    for name in ("vl", "vlpl", "fl"):
+        c = make_controller(name, nominal, DT)
+        assert c.pump_area == 0.0
+        np.testing.assert_allclose(c.comps["G_xc1"].num_g, [2 * lp.zeta_v * lp.A1 / lp.omega_v / (lp.K_axv * K1),
+                                                            lp.A1 / (lp.K_axv * K1), 0.0])
+        np.testing.assert_allclose(c.comps["G_xc2"].num_g, [2 * lp.zeta_v * lp.A2 / lp.omega_v / (lp.K_axv * K2),
+                                                            lp.A2 / (lp.K_axv * K2), 0.0])
+        np.testing.assert_allclose(c.comps["G_pc1"].num_g, comp.G_pc1(lp)[0])
+    ours = make_controller("vlpl+", nominal, DT)
+    assert ours.pump_area == pytest.approx(a_p)
+    np.testing.assert_allclose(ours.comps["G_xc1"].num_g[-2], (lp.A1 - a_p) / (lp.K_axv * K1))
+    np.testing.assert_allclose(ours.comps["G_xc2"].num_g[-2], (lp.A2 - a_p) / (lp.K_axv * K2))
+    np.testing.assert_allclose(ours.comps["G_pc1"].num_g, comp.G_pc1_leakage(lp)[0])
 
 
-def test_tracking_compensator_carries_the_pump_load_torque(nominal):
-    # static force in a torque-mode drive: drive voltage = D_p (p1_ref - p2_ref) / (K_V K_t) + the flow part
-    lp = nominal.linear()
-    c = make_controller("pt", nominal, DT)
-    F = 1000.0
-    mm = Measurements(t_s=0.0, force_ref_N=F, p1_Pa=5e5, p2_Pa=5e5, ptank_Pa=5e5, x_L_m=0.0, motor_speed_rad_s=0.0)
-    for _ in range(2000):
+def _settle(c, F=1000.0, n=2000, x_L=0.0):
+    mm = Measurements(t_s=0.0, force_ref_N=F, p1_Pa=5e5, p2_Pa=5e5, ptank_Pa=5e5, x_L_m=x_L, motor_speed_rad_s=0.0)
+    for _ in range(n):
         c.update(mm)
+    return c
+
+
+def test_pt_is_eq67_alone_without_a_load_torque_term(nominal):
+    """pt's drive feedforward is G_ff3 F_ref and nothing else: eq. 67 has no load-torque term."""
+    lp = nominal.linear()
+    c = _settle(make_controller("pt", nominal, DT))
+    num, den = comp.G_ff3(lp)
+    assert "G_ff3_torque" not in c.last
+    assert c.last["ff_drive_V"] == pytest.approx(num[-1] / den[-1] * 1000.0, rel=1e-9)
+
+
+def test_fl_plus_adds_the_pump_load_torque_to_eq67(nominal):
+    """fl+ (ours): drive feedforward = G_ff3 F_ref + D_p (p1_ref - p2_ref) / (K_V K_t) at steady state."""
+    lp = nominal.linear()
+    c = _settle(make_controller("fl+", nominal, DT))
     dp = c.last["p1_ref_Pa"] - c.last["p2_ref_Pa"]
     assert c.last["G_ff3_torque"] == pytest.approx(lp.D_p * dp / (lp.K_V * lp.K_t), rel=1e-6)
     num, den = comp.G_ff3(lp)
-    assert c.last["G_ff3"] == pytest.approx(c.last["G_ff3_torque"] + num[-1] / den[-1] * F, rel=1e-6)
+    assert c.last["G_ff3"] == pytest.approx(c.last["G_ff3_torque"] + num[-1] / den[-1] * 1000.0, rel=1e-6)
+
+
+def test_fl_is_pt_plus_load_compensation_without_the_valve_tracking_terms():
+    """F+L on the paper's rig: G_ff3 + vl + pl; G_ff1 / G_ff2 (which the drain-only rig could not use) only in fl+."""
+    from dut_adapters.reference.control.controllers import FEATURES
+
+    assert set(FEATURES["fl"]) == {"G_ff3", "G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"}
+    assert set(FEATURES["fl+"]) == set(FEATURES["fl"]) | {"G_ff1", "G_ff2"}
+
+
+def test_valve_feedforward_gain_switches_with_the_spool_direction(nominal):
+    """Eqs. 26-27: a draining feedforward is divided by the drain-side gain K_d sqrt(p - p_0), a supplying one by K_d sqrt(p_s - p)."""
+    lp = nominal.linear()
+    c = make_controller("vl", nominal, DT)
+    K_sup = lm.flow_gains(lp)
+    K_dr = lm.flow_gains(lp.with_(valve1_supplying=False, valve2_supplying=False))
+    assert K_dr[0] == pytest.approx(lp.K_d * math.sqrt(lp.p1 - lp.p_0))
+    assert K_dr[1] == pytest.approx(lp.K_d * math.sqrt(lp.p2 - lp.p_0))
+    assert c._direction_scale(+0.3, 0) == 1.0 and c._direction_scale(+0.3, 1) == 1.0
+    assert c._direction_scale(-0.3, 0) == pytest.approx(K_sup[0] / K_dr[0])
+    assert c._direction_scale(-0.3, 1) == pytest.approx(K_sup[1] / K_dr[1])
+    # in a run: valve 1's feedforward while the loading piston moves (one sign of it drains)
+    seen = set()
+    for k in range(1000):
+        x = 0.008 * math.sin(2 * math.pi * k * DT)
+        c.update(Measurements(k * DT, 0.0, 5e5, 5e5, 5e5, x, 0.0))
+        ff = c.last["G_xc1"] - c.last["G_pc1"]
+        if abs(ff) > 1e-6:
+            scale = 1.0 if ff > 0 else K_sup[0] / K_dr[0]
+            assert c.last["ff_valve1_V"] == pytest.approx(ff * scale, rel=1e-9)
+            seen.add(ff > 0)
+    assert seen == {True, False}
 
 
 def test_compensators_are_zero_for_constant_zero_inputs(blocks):
@@ -198,7 +266,8 @@ def test_paper_forms_hold_only_the_paper_compensators_and_ours_add_the_observer(
     for name in OUR_CONTROLLERS:
         ctl = make_controller(name, nom, 1e-3)
         base = make_controller(name[:-1], nom, 1e-3)
-        assert ctl.features == base.features  # the same compensators as the paper form
+        # the same compensators as the paper form (fl+ also has the valve loops' G_ff1, G_ff2)
+        assert set(ctl.features) == set(base.features) | ({"G_ff1", "G_ff2"} if name == "fl+" else set())
         assert ctl.observer is not None
         assert ctl._flow_schedule == (name != "pl+")
 
@@ -270,3 +339,21 @@ def test_pressure_refs_switch_at_equal_low_keep_both_refs_near_or_above_p_low():
         assert min(p1, p2) >= pl - 0.08 * band / A2
     p1, p2, _ = pressure_refs(F0, A1, A2, pl, band, F0)
     assert p1 == pytest.approx(pl) and p2 == pytest.approx(pl)
+
+
+def test_the_compensator_filter_cutoff_follows_from_the_position_sensor_noise(nominal):
+    """docs/controllers.md: at control.comp_filter_hz the twice-differentiated position noise (10 um, 1 kHz) stays
+    below half the acceleration of the paper's smallest disturbance (8 mm at 1 Hz); at twice the cutoff it would not."""
+    sigma = 1.0 / nominal["sensors.position_gain_mV_per_m"]  # the sensor's 1 mV noise, in metres
+    accel = 0.008 * (2 * math.pi * 1.0) ** 2
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0.0, sigma, 60000)
+
+    def ratio(f_c):
+        b = FilteredLTI([1.0, 0.0, 0.0], [1.0], DT, f_c)
+        y = np.array([b.update(v) for v in noise])[1000:]
+        return y.std() / accel
+
+    f_c = nominal["control.comp_filter_hz"]
+    assert ratio(f_c) <= 0.5
+    assert ratio(2 * f_c) > 1.0

@@ -16,7 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA_FILES = ("hil_shared/protocol/pcds.dbc", "hil_shared/conditions.toml", "hil/campaign/paper.toml",
-              "plant_emulator/model/default_params.toml", "dut_adapters/reference/nominal_params.toml",
+              "plant_emulator/model/default_params.toml", "plant_emulator/model/rigs.toml", "dut_adapters/reference/nominal_params.toml",
               "dut_adapters/c/kit/hil_dut.h", "dut_adapters/c/kit/hil_dut.c", "dut_adapters/c/kit/hil_bus.c",
               "dut_adapters/c/examples/pid_firmware.c")
 

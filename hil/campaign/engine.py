@@ -81,8 +81,11 @@ def _finite(v: Any) -> float | None:
 
 
 def cell_from_result(condition: str, controller: str, res: RunResult, wall_s: float = 0.0) -> CellRun:
+    """The campaign's figures of one run: max and mean error are the paper's measurement (F from the pressure
+    sensors after the paper's Butterworth, ``paper_*_force_error_N``), the ones compared with the paper."""
+    fp = res.paper_force_error
     return CellRun(condition=condition, controller=controller, outcome=res.outcome, reason=res.reason,
-                   max_force_error_N=_finite(res.force_error.max_N), mean_force_error_N=_finite(res.force_error.mean_N),
+                   max_force_error_N=_finite(fp.max_N), mean_force_error_N=_finite(fp.mean_N),
                    rms_force_error_N=_finite(res.force_error.rms_N), run_dir=Path(res.run_dir),
                    simulated_s=_finite(res.duration_s) or 0.0,
                    wall_s=_finite((res.timing or {}).get("run_wall_s")) or wall_s, result=res)

@@ -177,6 +177,7 @@ PVEC_NAMES = (
     "m_L", "B_cL", "F_fL", "F_sL", "V_dL", "C_imL", "p_sL", "p_reliefL",
     "omega_L", "zeta_L", "x_max_L", "Kd_L", "Kp_L", "Ki_L", "Kff_L",
     "T_c", "T_s", "w_s", "sigma0_m", "C_f", "rate_max",
+    "supply_land", "tank_regulated",
 )  # fmt: skip
 NP = len(PVEC_NAMES)
 (
@@ -191,6 +192,7 @@ NP = len(PVEC_NAMES)
     P_ML, P_BCL, P_FFL, P_FSL, P_VDL, P_CIML, P_PSL, P_PRELL,
     P_WL, P_ZL, P_XMAXL, P_KDL, P_KPL, P_KIL, P_KFFL,
     P_TC, P_TS, P_WS, P_SIG0M, P_CF, P_RMAX,
+    P_SUPPLY_LAND, P_TANKREG,
 ) = range(NP)  # fmt: skip
 
 #: Full-scale command voltage of drive and valves (+-10 V).
@@ -234,6 +236,7 @@ def pack_params(params: PlantParams) -> np.ndarray:
         "Kp_L": v["loading.Kp"], "Ki_L": v["loading.Ki"], "Kff_L": v["loading.Kff"],
         "T_c": v["motor.T_c"], "T_s": v["motor.T_s"], "w_s": v["motor.w_s"], "sigma0_m": v["motor.sigma0"],
         "C_f": v["pump.C_f"], "rate_max": v["friction.rate_max"],
+        "supply_land": v["valve.supply_land"], "tank_regulated": v["tank.regulated"],
     }  # fmt: skip
     return np.array([float(table[n]) for n in PVEC_NAMES], dtype=np.float64)
 
@@ -357,6 +360,9 @@ def evaluate(x: np.ndarray, u: np.ndarray, p: np.ndarray, dx: np.ndarray, aux: n
     if tank_lost:
         pt = p0
         q_fill = 0.0
+    elif p[P_TANKREG] > 0.5:  # the paper's rig: the tank is held at p_set (refill balances the draw below)
+        pt = p[P_PTSET]
+        q_fill = -1.0  # set to the check valves' draw once it is known
     else:
         pt = (p[P_PTSET] + p[P_PATM]) * (p[P_VGAS0] / vgas) ** p[P_KAPPA] - p[P_PATM]
         q_fill = _clip(p[P_KFILL] * (p[P_PTSET] - pt), 0.0, p[P_QFILLMAX])
@@ -421,13 +427,14 @@ def evaluate(x: np.ndarray, u: np.ndarray, p: np.ndarray, dx: np.ndarray, aux: n
     kcv = p[P_KCV]
     q[5] = _check_valve(kcv, pt - p1 - p[P_PCRACK], p[P_PCRCV])  # eq. 14 (opens on pressure, not on w)
     q[6] = _check_valve(kcv, pt - p2 - p[P_PCRACK], p[P_PCRCV])  # eq. 15
-    q[7] = _metered(kd, land_opening(xv1, xn), ps - p1, pcr)  # eq. 18, x_v1 > 0 (+ null leakage)
+    sl = p[P_SUPPLY_LAND]  # 0 on the paper's drain-only valves: the supply land is blocked
+    q[7] = sl * _metered(kd, land_opening(xv1, xn), ps - p1, pcr)  # eq. 18, x_v1 > 0 (+ null leakage)
     q[8] = _metered(kd, land_opening(-xv1, xn), p1 - p0, pcr)  # eq. 18, x_v1 < 0
-    q[9] = _metered(kd, land_opening(xv2, xn), ps - p2, pcr)  # eq. 19, x_v2 > 0
+    q[9] = sl * _metered(kd, land_opening(xv2, xn), ps - p2, pcr)  # eq. 19, x_v2 > 0
     q[10] = _metered(kd, land_opening(-xv2, xn), p2 - p0, pcr)  # eq. 19, x_v2 < 0
     q[11] = p[P_KREL] * max(p1 - p[P_PREL], 0.0)
     q[12] = p[P_KREL] * max(p2 - p[P_PREL], 0.0)
-    q[13] = q_fill
+    q[13] = q_fill if q_fill >= 0.0 else q[5] + q[6]  # a regulated tank is refilled as fast as it is drawn
 
     # ---- loading rig: valve-controlled cylinder under PI + feedforward position control
     e_l = u[U_XLREF] - xl

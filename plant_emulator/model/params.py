@@ -34,6 +34,9 @@ from hil_shared.config import Key, Schema, read_toml_flat
 from hil_shared.errors import ConfigError
 
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("default_params.toml")
+RIGS_PATH = Path(__file__).with_name("rigs.toml")
+#: the rig of the shipped parameter file alone
+DEFAULT_RIG = "default"
 
 _M3SPA = "m^3/(s*Pa)"
 _BAND_FIELDS = ("band", "band_log")
@@ -106,6 +109,9 @@ PLANT_SCHEMA = Schema(
         _k("tank.kappa", "", 1.0, 1.4, "polytropic index of the gas (eq. 16 k)"),
         _k("tank.K_fill", _M3SPA, 0.0, 1e-6, "filling pump regulator gain"),
         _k("tank.Q_fill_max", "m^3/s", 0.0, 1e-2, "filling pump capacity"),
+        _k("tank.regulated", "", 0.0, 1.0, "1: the tank pressure is held at p_set whatever is drawn (the paper's rig, "
+           "Section II: sensor 16.3 and the filling pump keep it at 5 bar); 0: gas accumulator refilled by the "
+           "filling pump (eq. 16)"),
         _k("check_valve.K_cv", "m^3/(s*Pa^0.5)", 0.0, 1e-4, "check valve flow coefficient (eqs. 14-15 K_cp)"),
         _k("check_valve.p_crack", "Pa", 0.0, 5e5, "check valve cracking pressure"),
         _k("check_valve.p_cr", "Pa", 1e2, 1e6, "laminar transition pressure of the check valve"),
@@ -119,6 +125,8 @@ PLANT_SCHEMA = Schema(
         _k("valve.p_0", "Pa", -1e5, 1e6, "return pressure (eqs. 18-19 p_0)"),
         _k("valve.p_cr", "Pa", 1e2, 1e6, "laminar transition pressure of the spool orifices"),
         _k("valve.x_null", "m", 0.0, 1e-4, "null leakage of each metering land, as an equivalent opening at centred spool"),
+        _k("valve.supply_land", "", 0.0, 1.0, "1: the bypass valves supply from p_s and drain to p_0 (eqs. 18-19); "
+           "0: drain only, the supply land blocked (the paper's rig, Sec. V-B-1)"),
         # loading rig (Fig. 16; not written out in the paper)
         _k("loading.m_L", "kg", 0.1, 1e3, "moving mass of the loading piston and rod"),
         _k("loading.B_c", "N*s/m", 0.0, 1e5, "viscous friction of the loading piston"),
@@ -290,10 +298,13 @@ def load_plant_params(
     path: str | os.PathLike | None = None,
     overrides: Mapping[str, Any] | None = None,
     environ: Mapping[str, str] | None = None,
+    rig: str | None = None,
 ) -> PlantParams:
-    """Load plant parameters: shipped defaults, then ``path``, environment, ``overrides``.
+    """Load plant parameters: shipped defaults, the ``rig``'s settings, then ``path``, environment, ``overrides``.
 
-    ``path=None`` uses only the shipped ``default_params.toml``.  A user file may
+    ``rig`` names a rig of ``rigs.toml`` (:func:`rig_settings`; a condition's ``rig``);
+    None or ``"default"`` is the shipped file alone.  ``path=None`` uses only the
+    shipped ``default_params.toml``.  A user file may
     set any subset of keys.  Raises ConfigError (naming file, key, allowed range)
     on unknown keys, wrong units, out-of-range values or failed cross-checks.
     """
@@ -304,6 +315,11 @@ def load_plant_params(
         raise ConfigError(f"{DEFAULT_PARAMS_PATH}: keys missing from the default file: {', '.join(missing)}")
     sources = _sources_of(raw_default)
     where = str(DEFAULT_PARAMS_PATH)
+    if rig not in (None, "", DEFAULT_RIG):
+        settings = rig_settings(rig)
+        values.update(PLANT_SCHEMA.validate(settings, f"{RIGS_PATH} [{rig}]", partial=True))
+        sources.update({k: f"rig {rig!r} ({RIGS_PATH.name})" for k in settings})
+        where = f"{where} + rig {rig}"
     if path is not None:
         raw, user_bands = _split_bands(read_toml_flat(path), str(path))
         values.update(PLANT_SCHEMA.validate(raw, str(path), partial=True))
@@ -319,6 +335,31 @@ def load_plant_params(
         where = f"{where} + overrides"
     _cross_check(values, where)
     return PlantParams(values, sources, where, bands)
+
+
+def rig_names() -> tuple[str, ...]:
+    """The rigs :func:`load_plant_params` knows: ``default`` and those of ``rigs.toml``."""
+    return (DEFAULT_RIG, *read_toml_flat_tables(RIGS_PATH))
+
+
+def read_toml_flat_tables(path: Path) -> dict[str, dict[str, Any]]:
+    from hil_shared.config import read_toml
+
+    doc = read_toml(path)
+    out = {}
+    for name, table in doc.items():
+        if not isinstance(table, Mapping) or not isinstance(table.get("set"), Mapping):
+            raise ConfigError(f"{path}: rig {name!r} needs a table 'set' of plant keys")
+        out[name] = dict(table["set"])
+    return out
+
+
+def rig_settings(rig: str) -> dict[str, Any]:
+    """The plant settings of a named rig in ``rigs.toml``; ConfigError naming the known rigs."""
+    rigs = read_toml_flat_tables(RIGS_PATH)
+    if rig not in rigs:
+        raise ConfigError(f"no rig {rig!r}; known: {', '.join((DEFAULT_RIG, *rigs))} ({RIGS_PATH})")
+    return rigs[rig]
 
 
 def _cross_check(v: Mapping[str, Any], where: str) -> None:

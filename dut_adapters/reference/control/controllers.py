@@ -14,19 +14,21 @@ Structure (paper Figs. 2, 6, 8, 10, 12, 13-15):
 
   ====== ====================================================
   pid    none
-  pt     G_ff3 (F_ref, and its load-torque part on p1_ref - p2_ref)
-  vl     G_xc1, G_pc1, G_xc2, G_pc2
-  pl     G_xc3
+  pt     G_ff3 (eq. 67, on F_ref)
+  vl     G_xc1, G_pc1, G_xc2, G_pc2 (eqs. 38-40, 51-52)
+  pl     G_xc3 (eq. 63)
   vlpl   vl + pl
-  fl     G_ff1, G_ff2, G_ff3 + vl + pl
+  fl     G_ff3 + vl + pl (the paper's rig could not use G_ff1, G_ff2)
   ====== ====================================================
 
-  The paper's forms above use only the paper's compensators.  Our additions are
-  controllers of their own (:data:`ADDITIONS`): ``pl+``, ``vlpl+``, ``fl+`` are the
-  same compensators plus a disturbance observer on the motor + pump shaft
-  (:mod:`.observer`: cancels friction and nominal-parameter error online) and, where
-  a valve feedforward exists, the valve flow gain scheduled with the orifice law
-  at the measured chamber pressure.
+  The paper's forms above are the printed equations; the valve feedforward's flow
+  gain is K1 / K2 of eqs. 26-27 at the operating point, switched with the spool
+  direction the feedforward asks for.  Our additions are controllers of their own
+  (:data:`ADDITIONS`): ``pl+``, ``vlpl+``, ``fl+`` add a disturbance observer on the
+  motor + pump shaft (:mod:`.observer`), and where a valve feedforward exists the
+  valve flow gain scheduled at the measured chamber pressure and the compound-drive
+  cut of the valve compensators; ``fl+`` also has the valve tracking compensators
+  G_ff1 / G_ff2 and the pump's load torque in G_ff3.
 """
 
 from __future__ import annotations
@@ -48,17 +50,19 @@ FEATURES: dict[str, tuple[str, ...]] = {
     "vl": ("G_xc1", "G_pc1", "G_xc2", "G_pc2"),
     "pl": ("G_xc3",),
     "vlpl": ("G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
-    "fl": ("G_ff1", "G_ff2", "G_ff3", "G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
+    "fl": ("G_ff3", "G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
 }
-#: our additions beyond the paper, per controller (the paper's compensators are those of the base name)
-ADDITION_NAMES = ("shaft_observer", "valve_flow_schedule")
+#: our additions beyond the paper, per controller (docs/controllers.md, "Our additions")
+ADDITION_NAMES = ("shaft_observer", "valve_flow_schedule", "compound_drive_cut", "pump_load_torque",
+                  "valve_tracking")
 ADDITIONS: dict[str, tuple[str, ...]] = {
     "pl+": ("shaft_observer",),
-    "vlpl+": ("shaft_observer", "valve_flow_schedule"),
-    "fl+": ("shaft_observer", "valve_flow_schedule"),
+    "vlpl+": ("shaft_observer", "valve_flow_schedule", "compound_drive_cut"),
+    "fl+": ("shaft_observer", "valve_flow_schedule", "compound_drive_cut", "pump_load_torque", "valve_tracking"),
 }
 for _name in ADDITIONS:
     FEATURES[_name] = FEATURES[_name[:-1]]
+FEATURES["fl+"] = ("G_ff1", "G_ff2") + FEATURES["fl"]  # valve_tracking: the valve loops' G_ff1, G_ff2 (eqs. 65-66)
 
 
 def smoothstep(x: float) -> float:
@@ -139,13 +143,16 @@ class PcdsController(Controller):
         self.linear_params = lp
         fc, zc = v["control.comp_filter_hz"], v["control.comp_filter_zeta"]
         self.comps: dict[str, FilteredLTI] = {}
-        # with the pump loop's G_xc3 active, the valves' G_xc1/G_xc2 supply only the rest of the volume change
-        self.pump_area = comp.pump_share_area(lp) if "G_xc3" in self.features else 0.0
+        # ours (compound_drive_cut): with the pump loop's G_xc3 active, the valves' G_xc1/G_xc2 supply only
+        # the rest of the volume change and G_pc1/G_pc2 keep only the leakage path; the paper's forms as printed
+        cut = "compound_drive_cut" in self.additions
+        self.pump_area = comp.pump_share_area(lp) if cut and "G_xc3" in self.features else 0.0
         for f in self.features:
             kw = {"pump_area": self.pump_area} if f in ("G_xc1", "G_xc2") else {}
-            num, den = comp.compensator_tf(f, lp, **kw)
+            num, den = comp.compensator_tf(comp.LEAKAGE_FORMS.get(f, f) if cut else f, lp, **kw)
             self.comps[f] = FilteredLTI(num, den, dt, fc, zc)
-        self._ff3_torque = FilteredLTI(*comp.G_ff3_torque(lp), dt, fc, zc) if "G_ff3" in self.features else None
+        self._ff3_torque = (FilteredLTI(*comp.G_ff3_torque(lp), dt, fc, zc)
+                            if "G_ff3" in self.features and "pump_load_torque" in self.additions else None)
         # our additions (docs/controllers.md): the shaft disturbance observer, the valve flow scheduling
         self.observer = None
         if "shaft_observer" in self.additions:
@@ -154,6 +161,9 @@ class PcdsController(Controller):
                 align_hz=v["control.dob_align_hz"] or None)
         self._flow_schedule = "valve_flow_schedule" in self.additions
         self._K_op = comp.lm.flow_gains(lp)
+        # eqs. 26-27: the drain-side flow gains at the same operating point (the compensators are built on the
+        # supply side; a draining feedforward is scaled by K_supply / K_drain)
+        self._K_op_drain = comp.lm.flow_gains(lp.with_(valve1_supplying=False, valve2_supplying=False))
         self._K_d, self._p_s, self._p_0 = lp.K_d, lp.p_s, lp.p_0
         self._dp_floor = v["control.valve_flow_dp_floor_Pa"]
         self.last: dict[str, float] = {}
@@ -167,6 +177,19 @@ class PcdsController(Controller):
         """
         dp = (self._p_s - p) if u_ff > 0.0 else (p - self._p_0)
         return K_op / (self._K_d * math.sqrt(max(dp, self._dp_floor)))
+
+    def _direction_scale(self, u_ff: float, i: int) -> float:
+        """Eqs. 26-27: ``K_supply / K_drain`` at the operating point when the feedforward drains (``u_ff < 0``), else 1.
+
+        The compensators divide by the supply-side gain; the printed K1 / K2 switch to the
+        drain-side root ``K_d sqrt(p - p_0)`` when the spool moves the other way.  (Eq. 27 prints
+        valve 2's cases the other way round; in the sign convention of eq. 19, which both valves
+        share here, positive spool supplies, so the drain root belongs to the negative spool.)
+        """
+        if u_ff >= 0.0:
+            return 1.0
+        drain = self._K_op_drain[i]
+        return self._K_op[i] / drain if drain > 0.0 else 1.0
 
     def reset(self) -> None:
         for c in (self.pid_force, self.pid_p1, self.pid_p2, *self.comps.values()):
@@ -196,16 +219,19 @@ class PcdsController(Controller):
             self.last["shaft_observer"] = y
             self.last["shaft_disturbance_Nm"] = self.observer.estimate_Nm
             ff_drive += y
-        if self._ff3_torque is not None:  # G_ff3's load-torque part (torque-mode drive), same scale and sign
+        if self._ff3_torque is not None:  # ours (fl+): the pump's load torque on top of G_ff3, same scale and sign
             y = self.scale["G_ff3"] * self._ff3_torque.update(p1_ref - p2_ref)
             self.last["G_ff3"] += y
             self.last["G_ff3_torque"] = y
             ff_drive += y
         ff_v1 = self._c("G_xc1", m.x_L_m) - self._c("G_pc1", m.p2_Pa) + self._c("G_ff1", p1_ref)
         ff_v2 = -self._c("G_xc2", m.x_L_m) - self._c("G_pc2", m.p1_Pa) + self._c("G_ff2", p2_ref)
-        if self._flow_schedule:
+        if self._flow_schedule:  # ours: the gain at the measured chamber pressure
             ff_v1 *= self._flow_scale(ff_v1, m.p1_Pa, self._K_op[0])
             ff_v2 *= self._flow_scale(ff_v2, m.p2_Pa, self._K_op[1])
+        else:  # the paper's eqs. 26-27: the operating point's gain on the side the spool opens
+            ff_v1 *= self._direction_scale(ff_v1, 0)
+            ff_v2 *= self._direction_scale(ff_v2, 1)
         drive = self.pid_force.update(m.force_ref_N, F, ff_drive)
         self._drive_prev = drive
         v1 = self.pid_p1.update(p1_ref, m.p1_Pa, ff_v1)
