@@ -183,7 +183,7 @@ def test_fl_plus_adds_the_pump_load_torque_to_eq67(nominal):
 
 def test_fl_is_pt_plus_load_compensation_without_the_valve_tracking_terms():
     """F+L on the paper's rig: G_ff3 + vl + pl; G_ff1 / G_ff2 (which the drain-only rig could not use) only in fl+."""
-    from dut_adapters.reference.control.controllers import FEATURES
+    from dut_adapters.reference.control import FEATURES
 
     assert set(FEATURES["fl"]) == {"G_ff3", "G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"}
     assert set(FEATURES["fl+"]) == set(FEATURES["fl"]) | {"G_ff1", "G_ff2"}

@@ -10,25 +10,20 @@ Structure (paper Figs. 2, 6, 8, 10, 12, 13-15):
   ``p1_ref = (F_ref + A2 p_low)/A1`` for ``F_ref >= 0``, ``p2_ref = (A1 p_low - F_ref)/A2``
   for ``F_ref < 0``.  The two roles are blended with a smoothstep weight over
   ``|F_ref| < blend_band_N``; the blend keeps ``A1 p1_ref - A2 p2_ref = F_ref`` exactly.
-* compensators (feedforward, added before saturation) by controller name:
+* compensators (feedforward, added before saturation): each named controller's set is
+  registered with it (:mod:`.registry`, the modules of :mod:`.laws`): ``pid`` none,
+  ``pt`` G_ff3 (eq. 67), ``vl`` G_xc1, G_pc1, G_xc2, G_pc2 (eqs. 38-40, 51-52), ``pl``
+  G_xc3 (eq. 63), ``vlpl`` vl + pl, ``fl`` G_ff3 + vl + pl (the paper's rig could not use
+  G_ff1, G_ff2).
 
-  ====== ====================================================
-  pid    none
-  pt     G_ff3 (eq. 67, on F_ref)
-  vl     G_xc1, G_pc1, G_xc2, G_pc2 (eqs. 38-40, 51-52)
-  pl     G_xc3 (eq. 63)
-  vlpl   vl + pl
-  fl     G_ff3 + vl + pl (the paper's rig could not use G_ff1, G_ff2)
-  ====== ====================================================
-
-  The paper's forms above are the printed equations; the valve feedforward's flow
-  gain is K1 / K2 of eqs. 26-27 at the operating point, switched with the spool
-  direction the feedforward asks for.  Our additions are controllers of their own
-  (:data:`ADDITIONS`): ``pl+``, ``vlpl+``, ``fl+`` add a disturbance observer on the
-  motor + pump shaft (:mod:`.observer`), and where a valve feedforward exists the
-  valve flow gain scheduled at the measured chamber pressure and the compound-drive
-  cut of the valve compensators; ``fl+`` also has the valve tracking compensators
-  G_ff1 / G_ff2 and the pump's load torque in G_ff3.
+  The paper's forms are the printed equations; the valve feedforward's flow gain is
+  K1 / K2 of eqs. 26-27 at the operating point, switched with the spool direction the
+  feedforward asks for.  Our additions are controllers of their own (``additions`` of
+  a law, :data:`ADDITION_NAMES`): ``pl+``, ``vlpl+``, ``fl+`` add a disturbance observer
+  on the motor + pump shaft (:mod:`.observer`), and where a valve feedforward exists the
+  valve flow gain scheduled at the measured chamber pressure and the compound-drive cut
+  of the valve compensators; ``fl+`` also has the valve tracking compensators G_ff1 /
+  G_ff2 and the pump's load torque in G_ff3.
 """
 
 from __future__ import annotations
@@ -44,25 +39,10 @@ from .filters import FilteredLTI
 from .observer import ShaftDisturbanceObserver
 from .pid import PID
 
-FEATURES: dict[str, tuple[str, ...]] = {
-    "pid": (),
-    "pt": ("G_ff3",),
-    "vl": ("G_xc1", "G_pc1", "G_xc2", "G_pc2"),
-    "pl": ("G_xc3",),
-    "vlpl": ("G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
-    "fl": ("G_ff3", "G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3"),
-}
-#: our additions beyond the paper, per controller (docs/controllers.md, "Our additions")
+#: our additions beyond the paper that a control law can name (:class:`.registry.ControlLaw` ``additions``;
+#: docs/controllers.md, "Our additions")
 ADDITION_NAMES = ("shaft_observer", "valve_flow_schedule", "compound_drive_cut", "pump_load_torque",
                   "valve_tracking")
-ADDITIONS: dict[str, tuple[str, ...]] = {
-    "pl+": ("shaft_observer",),
-    "vlpl+": ("shaft_observer", "valve_flow_schedule", "compound_drive_cut"),
-    "fl+": ("shaft_observer", "valve_flow_schedule", "compound_drive_cut", "pump_load_torque", "valve_tracking"),
-}
-for _name in ADDITIONS:
-    FEATURES[_name] = FEATURES[_name[:-1]]
-FEATURES["fl+"] = ("G_ff1", "G_ff2") + FEATURES["fl"]  # valve_tracking: the valve loops' G_ff1, G_ff2 (eqs. 65-66)
 
 
 def smoothstep(x: float) -> float:
