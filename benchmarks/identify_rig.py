@@ -241,7 +241,7 @@ def evaluate_candidate(cfg: Config, plant: Mapping[str, float], gains: Mapping[s
         if k != "pid":
             continue
         res[(c, k)] = _cell(c, k, plant, nominal, _duration(cfg, c), trace=c in ident_runs,
-                            paper_force=cfg.fit.get("force") == "paper")
+                            paper_force=cfg.fit.get("force") == "paper", rig=cfg.fit.get("rig"))
     ident, ident_error = {}, None
     try:
         ident, _ = identified_nominal(res, ident_runs, nominal) if ident_runs else ({}, None)
@@ -251,7 +251,8 @@ def evaluate_candidate(cfg: Config, plant: Mapping[str, float], gains: Mapping[s
     for c, k in cells:
         if k == "pid":
             continue
-        res[(c, k)] = _cell(c, k, plant, comp_nominal, _duration(cfg, c), paper_force=cfg.fit.get("force") == "paper")
+        res[(c, k)] = _cell(c, k, plant, comp_nominal, _duration(cfg, c), paper_force=cfg.fit.get("force") == "paper",
+                            rig=cfg.fit.get("rig"))
     out = score(cfg, targets, res)
     slim = {f"{c}/{k}": {"max_N": r.get("max_N"), "mean_N": r.get("mean_N"), "true_max_N": r.get("true_max_N"),
                          "true_mean_N": r.get("true_mean_N"), "error": r.get("error")} for (c, k), r in res.items()}
@@ -260,8 +261,13 @@ def evaluate_candidate(cfg: Config, plant: Mapping[str, float], gains: Mapping[s
     return out
 
 
-def _cell(c, k, plant, nominal, duration, trace=False, paper_force=True) -> dict:
-    """One cell's figures; with ``paper_force`` the paper's measurement (F from the filtered pressure sensors)."""
+def _cell(c, k, plant, nominal, duration, trace=False, paper_force=True, rig=None) -> dict:
+    """One cell's figures on ``rig`` (its settings under the candidate's values); with ``paper_force`` the
+    paper's measurement (F from the filtered pressure sensors)."""
+    from plant_emulator.model.params import rig_settings
+
+    if rig:
+        plant = {**rig_settings(rig), **plant}
     try:
         r = run_cell(c, k, plant, nominal, duration_s=duration, trace=trace)
     except Exception as err:  # noqa: BLE001 - a diverged or rejected candidate is a result too
@@ -431,6 +437,34 @@ def plot(state_dir: Path, out: Path) -> None:
     fig.savefig(out, dpi=110)
 
 
+def write_files(cfg: Config, plant: Mapping[str, float], gains: Mapping[str, float], note: str,
+                plant_file: Path | None = None, nominal_file: Path | None = None) -> None:
+    """Write a candidate: its plant values into the plant file, its drawings, datasheets and gains into the firmware's.
+
+    Each plant key that carries an uncertainty band keeps the band's relative width around
+    the new value.  The firmware's identified shaft values (J, B_m, T_c) are not written here:
+    ``python -m dut_adapters.reference.identify`` on recorded PID runs of the new plant does that.
+    """
+    from calibration_fit import PARAMS_FILE, write_params
+
+    from dut_adapters.reference.nominal import DEFAULT_PATH
+    from plant_emulator.model.params import load_plant_params
+
+    plant_file = plant_file or PARAMS_FILE
+    nominal_file = nominal_file or DEFAULT_PATH
+    old = load_plant_params()
+    bands = {}
+    for key, value in plant.items():
+        b = old.bands.get(key)
+        if b is not None and old[key]:
+            f = value / old[key]
+            lo, hi = sorted((b.lo * f, b.hi * f))
+            bands[key] = (lo, hi, b.log)
+    why = {p.key: f"identified in {p.lo:g}-{p.hi:g} ({p.why})" for p in cfg.params if p.kind in ("value", "ratio")}
+    write_params(dict(plant), note, path=plant_file, bands=bands, sources=why)
+    write_params(nominal_for(plant, gains), note, path=nominal_file)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -444,7 +478,8 @@ def main(argv=None) -> int:
     e.add_argument("--json", default=None, help="write the evaluation here")
     pl = sub.add_parser("plot", help="the convergence plot from the log")
     pl.add_argument("--out", default=str(HERE.parent / "docs" / "identification_convergence.png"))
-    for p in (r, e, pl):
+    w = sub.add_parser("write", help="write the best logged candidate into the plant and nominal files")
+    for p in (r, e, pl, w):
         p.add_argument("--config", default=str(DEFAULT_CONFIG))
         p.add_argument("--state-dir", default=str(DEFAULT_STATE))
     a = ap.parse_args(argv)
@@ -456,6 +491,12 @@ def main(argv=None) -> int:
     if a.cmd == "plot":
         plot(state, Path(a.out))
         print(a.out)
+        return 0
+    if a.cmd == "write":
+        b = best_logged(state)
+        write_files(cfg, b["plant"], b["gains"], f"identified: benchmarks/identify_rig.py, evaluation {b['n']}, "
+                                                 f"objective {b['objective']:.3g}")
+        print(f"wrote evaluation {b['n']} (objective {b['objective']:.3f}); identify the shaft from new PID runs next")
         return 0
     if a.candidate:
         doc = json.loads(Path(a.candidate).read_text())

@@ -134,25 +134,27 @@ def test_printed_pressure_compensator_eq38_truncated(nominal):
     np.testing.assert_allclose(den2, lp.K_axv * K2 * np.array([m, B, K]), rtol=1e-12)
 
 
-def test_paper_forms_use_the_printed_areas_and_ours_leave_the_pump_share(nominal):
-    """Eqs. 40 and 52 with A_p1 = A1, A_p2 = A2 in vl, vlpl, fl; vlpl+ / fl+ (ours) subtract the pump's share."""
+def test_vl_uses_the_printed_areas_and_combined_forms_leave_the_pump_share(nominal):
+    """Eqs. 40 and 52 with A_p1 = A1, A_p2 = A2 and eq. 38's G_pc in vl; with G_xc3 beside them (vlpl, fl, ours) the
+    compound-drive cut: the valves supply only what the pump does not move, G_pc keeps the leakage path."""
     lp = nominal.linear()
     a_p = comp.pump_share_area(lp)
     assert lp.A2 < a_p < lp.A1
     K1, K2 = lm.flow_gains(lp)
-    for name in ("vl", "vlpl", "fl"):
+    vl = make_controller("vl", nominal, DT)
+    assert vl.pump_area == 0.0
+    np.testing.assert_allclose(vl.comps["G_xc1"].num_g, [2 * lp.zeta_v * lp.A1 / lp.omega_v / (lp.K_axv * K1),
+                                                         lp.A1 / (lp.K_axv * K1), 0.0])
+    np.testing.assert_allclose(vl.comps["G_xc2"].num_g, [2 * lp.zeta_v * lp.A2 / lp.omega_v / (lp.K_axv * K2),
+                                                         lp.A2 / (lp.K_axv * K2), 0.0])
+    np.testing.assert_allclose(vl.comps["G_pc1"].num_g, comp.G_pc1(lp)[0])
+    for name in ("vlpl", "fl", "vlpl+", "fl+"):
         c = make_controller(name, nominal, DT)
-        assert c.pump_area == 0.0
-        np.testing.assert_allclose(c.comps["G_xc1"].num_g, [2 * lp.zeta_v * lp.A1 / lp.omega_v / (lp.K_axv * K1),
-                                                            lp.A1 / (lp.K_axv * K1), 0.0])
-        np.testing.assert_allclose(c.comps["G_xc2"].num_g, [2 * lp.zeta_v * lp.A2 / lp.omega_v / (lp.K_axv * K2),
-                                                            lp.A2 / (lp.K_axv * K2), 0.0])
-        np.testing.assert_allclose(c.comps["G_pc1"].num_g, comp.G_pc1(lp)[0])
-    ours = make_controller("vlpl+", nominal, DT)
-    assert ours.pump_area == pytest.approx(a_p)
-    np.testing.assert_allclose(ours.comps["G_xc1"].num_g[-2], (lp.A1 - a_p) / (lp.K_axv * K1))
-    np.testing.assert_allclose(ours.comps["G_xc2"].num_g[-2], (lp.A2 - a_p) / (lp.K_axv * K2))
-    np.testing.assert_allclose(ours.comps["G_pc1"].num_g, comp.G_pc1_leakage(lp)[0])
+        assert c.pump_area == pytest.approx(a_p), name
+        np.testing.assert_allclose(c.comps["G_xc1"].num_g[-2], (lp.A1 - a_p) / (lp.K_axv * K1))
+        np.testing.assert_allclose(c.comps["G_xc2"].num_g[-2], (lp.A2 - a_p) / (lp.K_axv * K2))
+        np.testing.assert_allclose(c.comps["G_pc1"].num_g, comp.G_pc1_leakage(lp)[0])
+        np.testing.assert_allclose(c.comps["G_pc2"].num_g, comp.G_pc2_leakage(lp)[0])
 
 
 def _settle(c, F=1000.0, n=2000, x_L=0.0):

@@ -69,9 +69,18 @@ def test_the_paper_rig_holds_the_tank_at_5_bar_while_the_valves_drain():
     np.testing.assert_allclose(_col(reg, "q_tank_fill_m3_s"), draw, rtol=1e-12, atol=1e-15)
 
 
-def test_the_paper_conditions_run_on_the_paper_rig():
+def test_the_identification_runs_the_paper_conditions_on_the_paper_rig():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import identify_rig
+
+    cfg = identify_rig.load_config()
+    assert cfg.fit["rig"] == "paper" and cfg.fit["force"] == "paper"
+    assert {c for c, _ in identify_rig.cells_of(cfg, cfg.targets)} <= set(PAPER_CONDITION_IDS) | {"table2-2-1hz"}
     for cid in (*PAPER_CONDITION_IDS, "table2-2-1hz", "table3-1-2hz"):
-        assert get_condition(cid).rig == "paper"
+        assert get_condition(cid).rig == "default"  # the harness's campaign: the plant file's rig
 
 
 def test_a_condition_rig_must_be_a_name():

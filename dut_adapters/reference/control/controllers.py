@@ -21,9 +21,10 @@ Structure (paper Figs. 2, 6, 8, 10, 12, 13-15):
   feedforward asks for.  Our additions are controllers of their own (``additions`` of
   a law, :data:`ADDITION_NAMES`): ``pl+``, ``vlpl+``, ``fl+`` add a disturbance observer
   on the motor + pump shaft (:mod:`.observer`), and where a valve feedforward exists the
-  valve flow gain scheduled at the measured chamber pressure and the compound-drive cut
-  of the valve compensators; ``fl+`` also has the valve tracking compensators G_ff1 /
-  G_ff2 and the pump's load torque in G_ff3.
+  valve flow gain scheduled at the measured chamber pressure; ``fl+`` also has the valve
+  tracking compensators G_ff1 / G_ff2 and the pump's load torque in G_ff3.  Where the
+  pump's and the valves' load compensation act together (vlpl, fl and ours) the valve
+  terms take the compound-drive cut (docs/controllers.md, departures table).
 """
 
 from __future__ import annotations
@@ -41,8 +42,7 @@ from .pid import PID
 
 #: our additions beyond the paper that a control law can name (:class:`.registry.ControlLaw` ``additions``;
 #: docs/controllers.md, "Our additions")
-ADDITION_NAMES = ("shaft_observer", "valve_flow_schedule", "compound_drive_cut", "pump_load_torque",
-                  "valve_tracking")
+ADDITION_NAMES = ("shaft_observer", "valve_flow_schedule", "pump_load_torque", "valve_tracking")
 
 
 def smoothstep(x: float) -> float:
@@ -123,9 +123,10 @@ class PcdsController(Controller):
         self.linear_params = lp
         fc, zc = v["control.comp_filter_hz"], v["control.comp_filter_zeta"]
         self.comps: dict[str, FilteredLTI] = {}
-        # ours (compound_drive_cut): with the pump loop's G_xc3 active, the valves' G_xc1/G_xc2 supply only
-        # the rest of the volume change and G_pc1/G_pc2 keep only the leakage path; the paper's forms as printed
-        cut = "compound_drive_cut" in self.additions
+        # the compound-drive cut (docs/controllers.md, departures): with the pump loop's G_xc3 and the valves'
+        # load compensation in one controller (vlpl, fl and ours), G_xc1/G_xc2 supply only the rest of the
+        # volume change and G_pc1/G_pc2 keep only the leakage path; alone (vl, pl) each loop is as printed
+        cut = "G_xc3" in self.features and any(f in self.features for f in ("G_xc1", "G_xc2", "G_pc1", "G_pc2"))
         self.pump_area = comp.pump_share_area(lp) if cut and "G_xc3" in self.features else 0.0
         for f in self.features:
             kw = {"pump_area": self.pump_area} if f in ("G_xc1", "G_xc2") else {}
