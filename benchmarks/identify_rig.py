@@ -416,6 +416,11 @@ def plot(state_dir: Path, out: Path) -> None:
     fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     a.semilogy(n, f, ".", ms=3, color="0.6", label="evaluation")
     a.semilogy(n, best, "-", color="C0", lw=2, label="best so far")
+    start = state_dir / "start.json"  # the start point's evaluation (the plant file before), if recorded
+    if start.exists():
+        s0 = json.loads(start.read_text())["fit"]
+        a.axhline(s0["objective"], color="C3", ls="--", label=f"start (plant file): {s0['objective']:.0f}, "
+                                                             f"{s0['in_band']}/{s0['of']} in band")
     a.set_ylabel("objective")
     a.set_title(f"Identification of the paper's rig: CMA-ES, {len(rows)} evaluations")
     a.legend()

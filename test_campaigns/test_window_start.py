@@ -8,13 +8,12 @@ taken over windows starting at 0.5, 0.75, 1.0, 1.25 and 1.5 s (the conditions' o
 (:func:`hil.campaign.build_rows`).  The verdict of every cell must be the same for
 every start.
 
-It does not hold today (strict xfail: the test fails the suite as soon as it passes, so the
-mark must then go).  Measured on the calibrated plant: table2-1 PL, VL+PL and VL turn
-``outside`` by more at 0.5 s, where the
-window begins as the 0.5 s reference ramp ends and the start transient is counted; and
-table2-1 VL's mean reduction sits on the paper band's lower edge (17.4 %), so it is
-``outside`` up to 1.0 s and ``inside`` from 1.25 s.  The bands are not widened
-for it; docs/calibration.md has the figures.
+With the paper's printed forms (issue 18) it holds: no cell's verdict flips between 0.5 and
+1.5 s.  That is not because the start transient is gone -- the compensated cells still ring
+after the ramp (table2-1 VL+PL mean 23.6 N over a 3 s run against 18.0 N over 5 s,
+docs/calibration.md) -- but because no asserted figure but one (table2-2 VL+PL max) sits near
+a band edge any more: they are outside at every start.  Under round 4's forms it failed
+(table2-1 PL, VL+PL and VL flipped at 0.5 s).  The bands are not widened for it.
 """
 
 from __future__ import annotations
@@ -50,8 +49,6 @@ def _verdicts(traces, start_s: float) -> dict[tuple[str, str], str | None]:
             for r in build_rows(runs, DATA) if r["verdict"] is not None}
 
 
-@pytest.mark.xfail(strict=True, reason="table2-1 VL/PL/VL+PL flip at 0.5 s (start transient) and VL's mean sits on "
-                                       "its band edge (docstring; docs/calibration.md)")
 def test_cell_verdicts_do_not_flip_for_window_starts_from_half_a_second_to_one_and_a_half(traces):
     by_start = {s: _verdicts(traces, s) for s in STARTS_S}
     nominal = by_start[1.0]

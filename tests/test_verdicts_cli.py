@@ -191,7 +191,8 @@ source = "test"
 
 
 def test_a_campaign_with_a_cell_outside_its_band_exits_1_and_names_it(tmp_path, capsys):
-    """Real runs: PT reduces table1-1's error, so a band of 'at least 90 % worse' is missed -- and that is a FAIL."""
+    """Real runs: PT's table1-1 error is nowhere near 10x PID's (the printed PT changes it by 0-1 %), so a band of
+    'at least 90 % worse' is missed -- and that is a FAIL."""
     f = tmp_path / "campaign.toml"
     f.write_text(OUT_OF_BAND)
     out = tmp_path / "c"
@@ -201,7 +202,7 @@ def test_a_campaign_with_a_cell_outside_its_band_exits_1_and_names_it(tmp_path, 
     doc = json.loads((out / "paper_table.json").read_text())
     pid, pt = doc["rows"]
     assert pid["outcome"] == pt["outcome"] == "pass", (pid["reason"], pt["reason"])
-    assert pt["max_reduction_pct"] > 0 and pt["verdict"] == "outside"
+    assert pt["max_reduction_pct"] > -50.0 and pt["verdict"] == "outside"
     assert rc == 1
     conformance = next(ln for ln in lines if ln.startswith("paper conformance"))
     assert conformance.startswith("paper conformance FAIL: 1 of 2 paper figures inside their bands -- outside: "
