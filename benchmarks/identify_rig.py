@@ -354,12 +354,15 @@ def run(cfg: Config, state_dir: Path, evaluations: int, jobs: int, stop_at: floa
                 print("stop time reached", flush=True)
                 break
             xs = es.ask()
-            results = list(ex.map(_evaluate_u, [list(map(float, x)) for x in xs]))
-            for r in results:
+            results = []
+            # each evaluation is logged as it arrives: a run stopped mid-generation keeps what it computed
+            # (the optimizer's state stays at the last told generation and asks anew on resuming)
+            for r in ex.map(_evaluate_u, [list(map(float, x)) for x in xs]):
+                results.append(r)
                 n_logged += 1
                 log.write(json.dumps({"n": n_logged, "generation": es.countiter + 1, "time": time.time(), **r},
                                      default=float) + "\n")
-            log.flush()
+                log.flush()
             es.tell(xs, [r["objective"] for r in results])
             tmp = state_file.with_suffix(".tmp")
             tmp.write_bytes(pickle.dumps(es))
