@@ -14,6 +14,7 @@ from dut_adapters.runtime.options import RuntimeOptions
 from hil_shared import settings
 from hil_shared.bus import BusConfig
 from hil_shared.errors import ConfigError
+from hil.live_view import ViewSettings
 from hil.campaign.executors import ExecutorSettings
 from hil.campaign.paper import CampaignSettings
 from hil.campaign.runner import FileCampaignSettings
@@ -83,7 +84,7 @@ def _declared_flags(*classes) -> set[str]:
 
 
 @pytest.mark.parametrize("command, classes", [
-    ("run", (RunSettings, DutChoice, ReferenceOptions, FileCampaignSettings)),
+    ("run", (RunSettings, DutChoice, ReferenceOptions, FileCampaignSettings, ViewSettings)),
     ("campaign", (CampaignSettings, FileCampaignSettings)),
     ("diff", (DiffSettings,)),
     ("trends", (TrendsSettings,)),
