@@ -142,6 +142,25 @@ def paper_figure(condition: str, controller: str, index: str, kind: str) -> floa
     return float(value)
 
 
+def parse_targets(rows, where: str) -> list[Target]:
+    """``[[target]]`` tables -> Targets, the paper's figure taken from the campaign file (:func:`paper_figure`)."""
+    targets = []
+    for i, t in enumerate(rows):
+        if "paper" in t:
+            raise ConfigError(f"{where}[{i}] {t!r}: the paper's figure is stated once, in the campaign file "
+                              f"(hil/campaign/paper.toml [paper]); remove 'paper' here")
+        try:
+            cond, ctrl = t["cell"][0], t["cell"][1]
+            tgt = Target(cond, ctrl, t["index"], paper_figure(cond, ctrl, t["index"], t["kind"]), t["kind"],
+                         float(t["tolerance"]))
+        except (KeyError, TypeError, ValueError, IndexError) as err:
+            raise ConfigError(f"{where}[{i}] {t!r}: {err}") from err
+        if tgt.index not in ("max", "mean") or tgt.kind not in _TARGET_KINDS or not tgt.tolerance > 0:
+            raise ConfigError(f"{where}[{i}] {t!r}: index max|mean, kind {'|'.join(_TARGET_KINDS)}, tolerance > 0")
+        targets.append(tgt)
+    return targets
+
+
 def load_config(path: str | Path = DEFAULT_CONFIG) -> FitConfig:
     """Read and check the fit's config file (parameters, targets, fixed values, optimizer settings)."""
     path = Path(path)
@@ -162,20 +181,7 @@ def load_config(path: str | Path = DEFAULT_CONFIG) -> FitConfig:
                                 p.get("uncertainty"), p.get("uncertainty_factor")))
         except (KeyError, TypeError, ValueError) as err:
             raise ConfigError(f"{where}: param[{i}] {p!r}: {err}") from err
-    targets = []
-    for i, t in enumerate(doc.get("target", [])):
-        if "paper" in t:
-            raise ConfigError(f"{where}: target[{i}] {t!r}: the paper's figure is stated once, in the campaign file "
-                              f"(hil/campaign/paper.toml [paper]); remove 'paper' here")
-        try:
-            cond, ctrl = t["cell"][0], t["cell"][1]
-            tgt = Target(cond, ctrl, t["index"], paper_figure(cond, ctrl, t["index"], t["kind"]), t["kind"],
-                         float(t["tolerance"]))
-        except (KeyError, TypeError, ValueError, IndexError) as err:
-            raise ConfigError(f"{where}: target[{i}] {t!r}: {err}") from err
-        if tgt.index not in ("max", "mean") or tgt.kind not in _TARGET_KINDS or not tgt.tolerance > 0:
-            raise ConfigError(f"{where}: target[{i}] {t!r}: index max|mean, kind {'|'.join(_TARGET_KINDS)}, tolerance > 0")
-        targets.append(tgt)
+    targets = parse_targets(doc.get("target", []), f"{where}: target")
     if not params or not targets:
         raise ConfigError(f"{where}: needs at least one [[param]] and one [[target]]")
     fixed = {k: float(v) for k, v in doc.get("fixed", {}).items()}

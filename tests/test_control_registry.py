@@ -19,7 +19,10 @@ def test_the_registry_holds_the_paper_forms_first_then_ours_extending_them():
     assert CONTROLLERS == tuple(law.name for law in control_laws())
     for name in OUR_CONTROLLERS:
         law = get_law(name)
-        assert law.extends == name[:-1] and law.features == get_law(law.extends).features and law.additions
+        # ours keep every compensator of the paper form they extend; fl+ adds the valve loops' G_ff1, G_ff2
+        # (its valve_tracking addition: the paper's rig could not use them)
+        extra = ("G_ff1", "G_ff2") if "valve_tracking" in law.additions else ()
+        assert law.extends == name[:-1] and law.features == extra + get_law(law.extends).features and law.additions
     assert FEATURES["vlpl"] == ("G_xc1", "G_pc1", "G_xc2", "G_pc2", "G_xc3") and FEATURES["pid"] == ()
 
 
