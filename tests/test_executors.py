@@ -101,15 +101,21 @@ def _check_history(runs, rows, out: Path):
     from hil.history import History
 
     cs = CampaignSettings(duration_s=DURATION_S, out=str(out), firmware_version="nightly-42")
-    path, problem = append_history(cs, runs, rows, CampaignVerdict.of(rows), out)
+    verdict = CampaignVerdict.of(rows)
+    path, problem = append_history(cs, runs, rows, verdict, out)
     assert path == out / "history.sqlite" and problem is None
     with History(path) as h:
         [session] = h.sessions()
         points = h.points()
-    assert session["outcome"] == "pass" and session["harness_version"] == __version__
+    # the session carries the campaign's verdict: both runs pass their limits, but the printed PT
+    # does not reach its table1-1 band, so the campaign (and its history session) is a fail
+    assert not verdict.conforms and verdict.outcome == "fail"
+    assert session["outcome"] == verdict.outcome and session["harness_version"] == __version__
     assert [(p.firmware, p.firmware_version, p.condition, p.controller, p.seed, p.mode, p.outcome) for p in points] == [
         ("reference", "nightly-42", "table1-1", c, 0, "lockstep", "pass") for c in ("pid", "pt")]
-    assert points[1].metrics["max_force_error_N"] == pytest.approx(rows[1]["max_force_error_N"])
+    # history keeps the run's own measurements (the plant's force); the campaign row's force figures are the
+    # paper's (from the pressure sensors), so the history is checked against the run's result
+    assert points[1].metrics["max_force_error_N"] == runs[1].result.measurement("max_force_error_N").value
     assert points[1].metrics["max_reduction_pct"] == pytest.approx(rows[1]["max_reduction_pct"])
 
 
