@@ -241,7 +241,7 @@ class DutReport(Document):
     plant: dict[str, Any] | None = None
     steps: dict[str, Any] | None = None
     frames: FrameCounts | None = None
-    timing: dict[str, Count] | None = None
+    timing: dict[str, dict[str, Count]] | None = None  # {"step_cost_us": {"p50": ..., "n": ...}}
     period_s: float | None = None
     firmware: dict[str, Any] | None = None
     bus: str | None = None

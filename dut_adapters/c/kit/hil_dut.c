@@ -596,6 +596,13 @@ static void on_frame(node *n, const hil_frame *f)
     int index;
     int status = classify(f, &index);
     count_status(index >= 0 ? &n->stats[index] : &n->other, status);
+    if (status == ST_OK && index >= HIL_N_RX_MESSAGES) {
+        /* BusMembers.foreign, its first rule: one of our own messages that we did not send (our echoes
+           are dropped by the bus) comes from a second DUT on this bus; counted, never acted on.  The
+           second rule (one sender per peer message) needs the sender tag, which hil_frame lacks. */
+        n->stats[index].foreign++;
+        return;
+    }
     if (status != ST_OK) {
         if (status == ST_BAD_CRC) check_corrupt(n, index, 1);
         return;
