@@ -105,7 +105,10 @@ def test_a_dut_that_rewrites_emulator_json_still_fails_on_what_the_emulator_saw(
     assert p.returncode == 1 and res.outcome == "fail", (res.outcome, res.reason)
     assert res.failed_measurements(), res.measurements
     summary = json.loads((run_dir / "emulator.json").read_text())
-    assert "forged" not in summary and res.force_error.max_N > 1.0
+    # what the emulator saw: the +10 V drive trips the rig's interlock (before the metrics window
+    # opens) or, with the trip later, a force error far above the forged zero
+    assert "forged" not in summary
+    assert "rig_trip" in (res.reason or "") or res.force_error.max_N > 1.0, (res.reason, res.force_error)
     assert "emulator.json" in res.tampered
     assert any("emulator.json was changed while the run ran" in n for n in res.notes), res.notes
 
