@@ -14,10 +14,11 @@ def _main() -> int:
     interrupt_on_signals()
     try:
         from hil.cli import main
-    except KeyboardInterrupt:
+
+        return main(None)
+    except KeyboardInterrupt:  # a stop that landed outside a command's own handling (import, parsing, set-up)
         print("hil: interrupted", file=sys.stderr)
         return 130
-    return main(None)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ import pytest
 
 from hil.campaign.runner import FileCampaignSettings, run_campaign_file
 from hil.verdict import EXIT_FAIL, EXIT_PASS
+from hil_shared.rundir import RunDir
 
 FW = str(Path(__file__).resolve().parents[1] / "tests" / "fw_scaled_pid.py")
 pytestmark = [pytest.mark.hil_campaign, pytest.mark.timeout(3600)]
@@ -94,7 +95,7 @@ def test_24_cells_each_run_the_external_firmware_and_hold_its_report(tmp_path):
         result = json.loads((run_dir / "result.json").read_text())
         assert result["dut"]["argv"] == [sys.executable, FW, "--fw-version", "2.0.0"]
         assert result["dut"]["name"] == "acme" and result["dut"]["firmware_version"] == "2.0.0"
-        report = json.loads((run_dir / "dut_report.json").read_text())  # written by that firmware
+        report = json.loads(RunDir(run_dir).dut_report.read_text())  # written by that firmware, in its own dut/
         assert report["name"] == "scaled-pid" and report["version"] == "2.0.0"
         assert report["firmware"]["gain_scale"] == 1.0
         assert report["steps"]["answered"] > 1000

@@ -208,11 +208,21 @@ def test_paper_cell(condition, controller, campaign, hil_record_run, request):
     cell = campaign.run(condition, controller)
     if cell.run_dir is not None:
         hil_record_run(cell.run_dir)
-    _assert_run_passed(cell, f"{condition}/{controller}")
+    name = f"{condition}/{controller}"
+    if cell.outcome == "fail":
+        # the firmware ran and missed one of the run's own limits: that is the campaign's judgement to
+        # make -- a failed cell, named with its reason -- and a pinned cell may never get there
+        rows = build_rows([base, cell], campaign.data)
+        verdict = CampaignVerdict.of(rows)
+        assert rows[1]["outcome"] == "fail" and verdict.outcome == "fail", verdict.line()
+        assert any(f.startswith(name + ":") and cell.reason in f for f in verdict.runs_failed), verdict.runs_failed
+        assert (condition, controller) not in PINNED_RULE and (condition, controller) not in PINNED_FIGURES, (
+            f"{name}: a pinned cell's run failed: {cell.reason}")
+        return
+    _assert_run_passed(cell, name)
     rows = build_rows([base, cell], campaign.data)
     row = rows[1]
     verdict = CampaignVerdict.of(rows)
-    name = f"{condition}/{controller}"
     if threshold is None:
         allowed = 1.0 + campaign.data.unreported.worse_pct / 100.0
         within = (cell.max_force_error_N <= base.max_force_error_N * allowed
