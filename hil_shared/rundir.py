@@ -155,30 +155,35 @@ class RunDir:
         self.publish(name, data)
         return data
 
-    def read_held(self, name: str, max_bytes: int = 64 * 1024 * 1024) -> bytes | None:
-        """The bytes of a top-level regular file (through the held descriptor, no symlink followed); None if none."""
+    def _open_regular(self, name: str):
+        """A top-level regular file opened for reading through the held descriptor (no symlink followed), or None."""
         flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
         try:
             fd = os.open(name, flags, dir_fd=self._fd) if self._fd is not None else os.open(self.path / name, flags)
         except OSError:
             return None
-        with os.fdopen(fd, "rb") as fh:
-            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
-                return None
+        fh = os.fdopen(fd, "rb")
+        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+            fh.close()
+            return None
+        return fh
+
+    def read_held(self, name: str, max_bytes: int = 64 * 1024 * 1024) -> bytes | None:
+        """The bytes of a top-level regular file (through the held descriptor, no symlink followed); None if none."""
+        fh = self._open_regular(name)
+        if fh is None:
+            return None
+        with fh:
             return fh.read(max_bytes + 1)
 
     def digest_of(self, name: str) -> tuple[int, str] | None:
         """``(size, SHA-256)`` of a top-level regular file (held descriptor, no symlink followed), None if none."""
         import hashlib
 
-        flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
-        try:
-            fd = os.open(name, flags, dir_fd=self._fd) if self._fd is not None else os.open(self.path / name, flags)
-        except OSError:
+        fh = self._open_regular(name)
+        if fh is None:
             return None
-        with os.fdopen(fd, "rb") as fh:
-            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
-                return None
+        with fh:
             sha, size = hashlib.sha256(), 0
             for block in iter(lambda: fh.read(1 << 20), b""):
                 sha.update(block)
