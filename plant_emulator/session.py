@@ -259,8 +259,11 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
         if watch is not None:
             watch.close()
             k = log.steps_done
+            sent = log.sent_ns[: k + 1]  # when each step's frames went out, against its tick's planned time
+            send_late = np.where(sent > 0, sent - t0 - log.planned_ns[: sent.size], 0)
             host = watch.judge(np.asarray(out.missed_steps if out is not None else [], dtype=np.int64),
-                               log.lateness_ns[: k + 2], out.stop_steps if out is not None else None)
+                               log.lateness_ns[: k + 2], out.stop_steps if out is not None else None,
+                               send_late_ns=send_late)
     summary = summarize(prep, log, out, link, plant, rt.as_dict() if rt is not None else None, rec_info, t0, host)
     if internal is not None:
         summary.error = {"code": "internal_error", "text": out.text, "traceback": out.events[-1].get("traceback")}

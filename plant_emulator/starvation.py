@@ -21,7 +21,11 @@ start to any later sample c, less the time from the window's end to c (waits cre
 can lie after it by at most that much), is a lower bound of the wait that overlapped the window (or led
 into it); its largest value over the next :data:`LOOKAHEAD_TICKS` ticks counts.  When misses stop the run,
 the DUT is sampled every :data:`SETTLE_STEP_S` for up to :data:`SETTLE_S` more, until it has run again
-(:meth:`SchedWatch.settle`), so that a wait still under way at the stop is credited and read.
+(:meth:`SchedWatch.settle`), so that a wait still under way at the stop is credited and read.  A DUT that a
+busier task keeps off its CPU for longer than that is caught by its state instead: a thread runnable
+(``R`` in ``/proc/PID/task/TID/stat``) at the stopping tick whose CPU time and credited wait do not move
+through the whole settle was runnable and never ran all that time (a task leaves ``R`` only by running), so
+that span is a run-queue wait too (``stop_unrun_us``).
 
 Around each missed step n the window is ticks ``n - 1 .. n + 1`` (:data:`WINDOW_TICKS` periods: the step's own
 period and the one before, since a DUT starved there answers late here). A miss is **the host's** when it
@@ -149,6 +153,8 @@ class SchedWatch:
         self.emu_cpu = np.full(ticks, -1, dtype=np.int64)
         self.emu_wait = np.full(ticks, -1, dtype=np.int64)
         self.t_ns = np.full(ticks, -1, dtype=np.int64)
+        #: wall time of the emulator's plant step ending at each tick (fixed work: a slowed host shows in it)
+        self.step_ns = np.full(ticks, -1, dtype=np.int64)
         #: frames the emulator had handled by each tick (a flood makes the emulator late by its own work)
         self.frames_in = np.full(ticks, -1, dtype=np.int64)
         #: the run-queue wait of the kernel's softirq threads (ksoftirqd/N), summed: frames wait with them
@@ -156,6 +162,11 @@ class SchedWatch:
         self._kernel_fds = _open_softirq_threads()
         #: the DUT's figures after the steps: ``[(t_ns, cpu_ns, wait_ns), ...]``
         self.after: list[tuple[int, int, int]] = []
+        #: after a stop for misses: how long a DUT thread runnable at the stopping tick stayed runnable and
+        #: unrun (ns; None: not seen so)
+        self.stop_unrun_ns: int | None = None
+        #: per step, how late its frames went out after its tick's planned time (given to :meth:`judge`)
+        self._send_late: np.ndarray | None = None
         self._dut_clock: int | None = None
         #: the wake-up canary on the DUT's CPUs (:mod:`plant_emulator.canary`), once the DUT is attached
         self.canary: WakeupCanary | None = None
@@ -261,11 +272,14 @@ class SchedWatch:
 
     def settle(self, tick: int) -> None:
         """After a stop for misses at ``tick``: sample the DUT densely until it has run again (its credited
-        wait grew, or it computed for another :data:`SETTLE_STEP_S`), :data:`SETTLE_S` at most."""
+        wait grew, or it computed for another :data:`SETTLE_STEP_S`), :data:`SETTLE_S` at most.  A DUT
+        runnable at the start that never ran through it sets :attr:`stop_unrun_ns` (module docstring)."""
         if not self._dut_fds or self.dut_wait[tick] < 0:
             return
         w0, c0 = self.dut_wait[tick], self.dut_cpu[tick]
-        deadline = time.perf_counter_ns() + int(SETTLE_S * 1e9)
+        start = time.perf_counter_ns()
+        runnable = self._runnable()
+        deadline = start + int(SETTLE_S * 1e9)
         while time.perf_counter_ns() < deadline:
             time.sleep(SETTLE_STEP_S)
             figures = self._dut_figures()
@@ -274,6 +288,22 @@ class SchedWatch:
             self.after.append((time.perf_counter_ns(), *figures))
             if figures[1] > w0 or figures[0] - c0 > SETTLE_STEP_S * 1e9:
                 return
+        figures = self._dut_figures()
+        if runnable and figures is not None and figures[1] == w0 and figures[0] == c0 and self._runnable():
+            self.stop_unrun_ns = time.perf_counter_ns() - start
+
+    def _runnable(self) -> bool:
+        """Is one of the DUT's threads runnable (state ``R``: running or waiting for a CPU) now?"""
+        for tid in list(self._dut_fds):
+            try:
+                with open(f"/proc/{self.pid}/task/{tid}/stat", "rb") as fh:
+                    text = fh.read(512)
+            except OSError:
+                continue
+            fields = text[text.rfind(b")") + 1:].split()
+            if fields and fields[0] == b"R":
+                return True
+        return False
 
     def sample_after(self) -> None:
         """The DUT's figures after the steps (during the safe stop's goodbye frames and at the end), for waits
@@ -306,12 +336,18 @@ class SchedWatch:
         self._kernel_fds = []
 
     # -- judging ---------------------------------------------------------------------------------------
-    def judge(self, missed_steps: np.ndarray, lateness_ns: np.ndarray, stop_steps: range | None) -> dict:
+    def judge(self, missed_steps: np.ndarray, lateness_ns: np.ndarray, stop_steps: range | None,
+              stopping=None, send_late_ns: np.ndarray | None = None) -> dict:
         """The ``timing.host`` figures: every miss of ``missed_steps`` judged by its window (module docstring).
 
         ``lateness_ns`` is the tick lateness (ticks 0..n); ``stop_steps`` the run of misses that made a
-        command-timeout safe stop (None: the run did not stop for misses).
+        command-timeout safe stop (None: the run did not stop for misses); ``stopping`` those steps when only
+        they are judged (their own listing), without a summary of the stop; ``send_late_ns[n]`` how long after
+        tick n's planned time step n's frames went out (a tick that starts on time can still send late: the
+        DUT then has that much less of its period, and the emulator was late all the same).
         """
+        self._send_late = send_late_ns
+        stopping = stop_steps if stopping is None else stopping
         p = self.period_ns
         limit = HOST_WAIT_FRACTION * p
         listed, host, dut_waiting, emu_held, kernel_held = [], 0, 0, 0, 0
@@ -327,12 +363,19 @@ class SchedWatch:
             ec = _delta(self.emu_cpu, a, b)
             late = np.nanmax(lateness_ns[a:b + 1]) if b >= a else np.nan
             late = None if late != late else float(late)
+            sent_late = self._sent_late(n)
+            if sent_late is not None:
+                late = sent_late if late is None else max(late, sent_late)
             window = (b - a) * p
             if self.shares_loop_cpu and dw is not None and ec is not None:
                 dw = max(0, dw - ec)
             # a DUT that held its CPU through the last second is throttled by the kernel (RT limit 95 %): its doing
             spinning = (_delta(self.dut_cpu, max(0, b - SPIN_TICKS), b) or 0) >= BUSY_FRACTION * min(b, SPIN_TICKS) * p
             waiting = dw is not None and dw >= limit and not spinning
+            # the stopping misses of a DUT that was runnable and unrun from the stopping tick on (settle)
+            unrun = (stopping is not None and n in stopping and self.stop_unrun_ns is not None
+                     and self.stop_unrun_ns >= limit and dc is not None and dc < BUSY_FRACTION * window)
+            waiting = waiting or (unrun and not spinning)
             idle = dc is not None and dc < BUSY_FRACTION * window  # the DUT was not computing through it
             frames_held = idle and kw is not None and kw >= limit
             cw = (self.canary.late_during(int(self.t_ns[a]), int(self.t_ns[b]), int(limit))
@@ -340,6 +383,9 @@ class SchedWatch:
             frames_held = (frames_held or (idle and bool(cw))) and not spinning
             flooded = (_delta(self.frames_in, a, b) or 0) > FLOOD_FRAMES_PER_PERIOD * (b - a)
             held = (ew is not None and ew >= limit) or (late is not None and late >= limit and not flooded)
+            steps = self.step_ns[a:b + 1]
+            fig.update(emulator_step_us=_us(int(steps.max())) if steps.size and steps.max() >= 0 else None)
+            fig.update(emulator_send_late_us=_us(sent_late))
             fig.update(dut_wait_us=_us(dw), dut_cpu_us=_us(dc), emulator_wait_us=_us(ew),
                        emulator_cpu_us=_us(ec), emulator_late_us=_us(late), softirq_wait_us=_us(kw),
                        canary_late_us=_us(cw),
@@ -375,6 +421,9 @@ class SchedWatch:
             "dut_wait_total_us": _us(self._dut_total(2, self.dut_wait)),
             "dut_cpu_total_us": _us(self._dut_total(1, self.dut_cpu)),
             "emulator_wait_total_us": _us(_span(self.emu_wait)),
+            "stop_unrun_us": _us(self.stop_unrun_ns),
+            "emulator_step_median_us": _us(int(np.median(self.step_ns[self.step_ns >= 0]))
+                                           if (self.step_ns >= 0).any() else None),
             "dut_involuntary_switches": (self._switches_end - self._switches_start
                                          if self._switches_end is not None and self._switches_start is not None
                                          else None),
@@ -420,7 +469,15 @@ class SchedWatch:
 
     def _figures_of(self, steps, lateness_ns) -> list[dict]:
         """The figures of the stopping run's misses (so the summary always shows why the run stopped)."""
-        return [f for f in self.judge(np.asarray(steps), lateness_ns, None)["listed"]]
+        return [f for f in self.judge(np.asarray(steps), lateness_ns, None, stopping=steps,
+                                      send_late_ns=self._send_late)["listed"]]
+
+    def _sent_late(self, n: int) -> int | None:
+        """How late step ``n``'s frames (and the step before's: its answer came in this window too) went out."""
+        sl = self._send_late
+        if sl is None or n >= len(sl):
+            return None
+        return int(max(sl[max(0, n - 1):n + 1]))
 
 
 def _spread_over_episodes(host_steps: set, missed: list[int]) -> int:

@@ -33,6 +33,10 @@ BAD_AT = 50
 #: the core the starved DUT and the hogs share (the emulator's loop is pinned to the last CPU)
 STARVED_CPU = 0
 HOGS = 3
+#: the test DUT answers every step with zero commands, so its force figures are the open-loop ones (about 1.3 kN
+#: on table1-1, outside the condition's limits whatever the host does); the starved-DUT test judges who caused
+#: the misses, so it gives the force figures limits an open loop meets and keeps every miss limit as it is
+OPEN_LOOP_LIMITS = ("--limit", "max_force_error_N<=5000", "--limit", "rms_force_error_N<=5000")
 pytestmark = [pytest.mark.hil_realtime,
               pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs: one for the emulator's "
                                  "loop, one for the DUT")]
@@ -53,7 +57,7 @@ def test_a_dut_starved_by_hogs_on_its_core_is_an_error_host_overloaded_not_a_fai
     monkeypatch.setenv("PIN_CPU", str(STARVED_CPU))
     monkeypatch.setenv("SELF_FIFO", "1")
     with cpu_hogs(HOGS, cpu=STARVED_CPU, nice=-20, trigger=trigger):
-        code, r = _realtime_run(tmp_path, "--no-dut-realtime")
+        code, r = _realtime_run(tmp_path, "--no-dut-realtime", *OPEN_LOOP_LIMITS)
     # (on a machine loaded by others the DUT may be starved before the hogs start: the same verdict, as it must)
     print(f"hogs started: {trigger.exists()}; {r['reason']}")
     assert code == 3 and r["outcome"] == "error" and r["reason_code"] == "host_overloaded", r["reason"]

@@ -90,6 +90,28 @@ def test_sensor_noise_is_seeded_and_has_the_set_sigma(params):
     assert 0.6 * params.sensors.xL_noise < sigma < 1.6 * params.sensors.xL_noise + 2.5
 
 
+def test_noise_drawn_ahead_in_slices_equals_the_noise_drawn_a_block_at_once(params):
+    """The emulator draws the next noise block a slice a tick after its frames went out (prefetch_noise):
+    the readings are bit for bit those of a plant that draws each block when it first needs it."""
+    ahead, at_once = Plant(params, seed=7), Plant(params, seed=7)
+    for k in range(2300):  # across two block boundaries (1024 ticks a block)
+        for p in (ahead, at_once):
+            p.step(0.5, 0.1, -0.1, 0.0)
+        ahead.prefetch_noise()
+        assert ahead.sensor_voltages() == at_once.sensor_voltages(), k
+    # a block that the prefetch has only begun is finished when it is needed
+    partial, fresh = Plant(params, seed=9), Plant(params, seed=9)
+    for k in range(1024 - 40):
+        partial.step(0.0, 0.0, 0.0, 0.0)
+        fresh.step(0.0, 0.0, 0.0, 0.0)
+    for _ in range(3):
+        partial.prefetch_noise()  # the Generator and two slices of the 16 the next block takes
+    for k in range(100):
+        partial.step(0.0, 0.0, 0.0, 0.0)
+        fresh.step(0.0, 0.0, 0.0, 0.0)
+        assert partial.sensor_voltages() == fresh.sensor_voltages(), k
+
+
 def test_encoder_speed_is_quantised_and_tracks_true_speed(params):
     plant = Plant(params)
     for _ in range(300):

@@ -55,6 +55,18 @@ def test_a_dut_that_computed_through_its_window_missed_by_itself():
     assert all(f["cause"] == "dut" for f in host["listed"])
 
 
+def test_a_dut_runnable_and_unrun_through_the_settle_after_a_stop_is_the_hosts():
+    w = _watch(20)
+    w.dut_cpu[10:] = w.dut_cpu[10]  # no CPU from tick 10: queued (the kernel credits no wait before it runs)
+    assert w.judge(np.array([11, 12, 13]), np.zeros(20), range(11, 14))["stop"]["cause"] == "dut"
+    w.stop_unrun_ns = 50 * P  # runnable at the stopping tick and never ran in the 50 ms after it
+    host = w.judge(np.array([11, 12, 13]), np.zeros(20), range(11, 14))
+    assert host["stop"]["cause"] == "host" and host["host_misses"] == 3 and host["stop_unrun_us"] == 50_000.0
+    # a DUT that computed through the window missed by itself, whatever its state afterwards
+    w.dut_cpu[:] = np.arange(20) * P
+    assert w.judge(np.array([11, 12, 13]), np.zeros(20), range(11, 14))["stop"]["cause"] == "dut"
+
+
 def test_an_emulator_late_on_a_slow_host_is_held_but_late_draining_a_flood_is_not():
     w = _watch(20)
     late = np.zeros(20)
@@ -63,6 +75,20 @@ def test_an_emulator_late_on_a_slow_host_is_held_but_late_draining_a_flood_is_no
     assert w.judge(np.array([5]), late, None)["emulator_held_misses"] == 1
     w.frames_in[:] = np.arange(20) * 20  # 20 frames a period: the DUT floods the bus, the lateness is its doing
     assert w.judge(np.array([5]), late, None)["emulator_held_misses"] == 0
+
+
+def test_frames_sent_late_in_a_tick_that_started_on_time_make_the_miss_the_emulators_not_the_duts():
+    w = _watch(20)
+    w.dut_cpu[:] = np.arange(20) * (P // 2)  # the DUT computed half of every period: neither idle nor starved
+    w.frames_in[:] = np.arange(20)
+    send_late = np.full(20, 0.2 * P)
+    assert w.judge(np.array([8]), np.zeros(20), None, send_late_ns=send_late)["host_misses"] == 0
+    send_late[8] = 0.9 * P  # step 8's frames left 0.9 ms after its tick: the DUT had 0.1 ms to answer
+    host = w.judge(np.array([8]), np.zeros(20), None, send_late_ns=send_late)
+    assert host["host_misses"] == host["emulator_held_misses"] == 1
+    assert host["listed"][0]["emulator_send_late_us"] == 900.0
+    w.frames_in[:] = np.arange(20) * 20  # ... unless the emulator was busy with the DUT's own flood
+    assert w.judge(np.array([8]), np.zeros(20), None, send_late_ns=send_late)["host_misses"] == 0
 
 
 def test_one_host_miss_makes_its_whole_episode_the_hosts():

@@ -139,6 +139,7 @@ class StepMachinery:
                        log.force_ref_N[step], log.x_L_ref_m[step])
         if send and self.interlock is not None:
             self.interlock.check_state(step, tv[self.i_p1], tv[self.i_p2], tv[self.i_xp])
+        plant.prefetch_noise()  # the next ticks' sensor noise, while the DUT computes
 
     def integrate(self, step: int, chosen) -> None:
         """Put the command chosen for ``step`` in the delay ring and integrate step ``step``."""

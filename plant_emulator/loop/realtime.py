@@ -19,21 +19,24 @@ class Realtime:
         t0 = self.t0
         sched = PeriodicScheduler(self.period_ns, wait_readable=link.ep.wait_readable, drain=link.drain,
                                   clock=self.clock)
-        sched.start(self.clock() + self.period_ns)
         held = (0.0, 0.0, 0.0)
         misses = 0
         limit = int(self.s.command_timeout_periods)
         n_steps = self.n
         watch = self.watch
-        planned, actual = sched.wait()
-        log.planned_ns[0] = planned - t0
-        log.lateness_ns[0] = actual - planned
+        # tick 0: step 0's frames go out now, and the grid starts one period after tick 0's work is done, so
+        # the first calls' costs (first sends, first recorder appends) never make step 0 look late
+        begun = self.clock()
+        log.planned_ns[0] = begun - t0
+        log.lateness_ns[0] = 0
         if rec is not None:
-            rec.tick(0, planned - t0, actual - t0, actual - planned, actual - planned > self.period_ns)
+            rec.tick(0, begun - t0, begun - t0, 0, False)
         self.apply_faults(0)
         self.sample(0)
+        self.periodic(0)
         if watch is not None:
             watch.sample(0, link.handled)
+        sched.start(self.clock() + self.period_ns)
         for n in range(n_steps):
             planned, actual = sched.wait()  # tick n + 1
             link.drain()
@@ -59,7 +62,12 @@ class Realtime:
                     raise Stop("command_timeout", f"no DutCommand answering steps {n - misses + 1}..{n} "
                                                    f"({misses} periods >= command_timeout_periods = {limit})")
             self.out.final_commands_V = held
-            self.integrate(n, held)
+            if watch is not None:  # the compiled plant step is fixed work: its wall time shows a slowed host
+                began = self.clock()
+                self.integrate(n, held)
+                watch.step_ns[n + 1] = self.clock() - began
+            else:
+                self.integrate(n, held)
             m = n + 1
             log.planned_ns[m] = planned - t0
             log.lateness_ns[m] = late

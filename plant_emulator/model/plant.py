@@ -152,7 +152,7 @@ class Plant:
         self._reading_tick = -1
         count0 = self._sensors.encoder_count(0.0)
         self._state[:] = (0, count0, count0)
-        self._sensors._block_index = -1
+        self._sensors.forget()
         self._counts[:] = 0
         self._applied[:] = 0.0
         self.set_actuator_fault()
@@ -182,6 +182,11 @@ class Plant:
         self._t = tick * self.control_period_s
         self._reading = SensorReading(*io[per.IO_P1_MV:].tolist())
         self._reading_tick = tick
+
+    def prefetch_noise(self) -> None:
+        """Draw ahead a slice of the sensor noise the next ticks need (call once a tick, after its frames went
+        out: :meth:`Sensors.prefetch`)."""
+        self._sensors.prefetch(int(self._state[per.S_TICK]) + 1)
 
     # ------------------------------------------------------------------ outputs
     @property

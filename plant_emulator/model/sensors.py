@@ -14,7 +14,10 @@ control period (quantised to ``60 / (counts_per_rev * T)`` rpm), no noise.
 
 Noise is Gaussian, drawn from a numpy Generator seeded by ``(seed, block)``, one
 block of ticks at a time: the value at tick k depends only on the seed and k, not
-on how often or whether readings were taken before.
+on how often or whether readings were taken before.  Seeding a Generator costs a
+few hundred microseconds, so the emulator draws the next block ahead, a slice a
+tick over the last ticks of a block and after the tick's frames went out
+(:meth:`Sensors.prefetch`): no tick pays for a whole block before its send.
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ from plant_emulator.model.params import PlantParams
 
 _BLOCK = 1024  # ticks of noise drawn at once
 _NOISY_CHANNELS = 4  # p1, p2, ptank, xL
+_PREFETCH_TICKS = 64  # the next block is drawn over this many last ticks of a block ...
+_PREFETCH_ROWS = 64  # ... this many rows a tick (a Generator's draws in slices equal one draw)
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,21 +61,55 @@ class Sensors:
         self.counts_per_rev = int(params.encoder.counts_per_rev)
         self.rpm_per_count = 60.0 / (self.counts_per_rev * control_period_s)
         self.seed = int(seed)
+        self.forget()
+
+    def forget(self) -> None:
+        """Drop every drawn block (after a reset of the tick count)."""
         self._block_index = -1
         self._block = np.zeros((_BLOCK, _NOISY_CHANNELS))
-        self._rows: list[list[float]] = []
+        self._next_index = -1
+        self._next_block = np.zeros((_BLOCK, _NOISY_CHANNELS))
+        self._next_rows = 0
+        self._next_rng: np.random.Generator | None = None
 
     def _draw(self, tick: int) -> None:
         b = tick // _BLOCK
-        if b != self._block_index:
-            rng = np.random.default_rng([self.seed, b])
-            self._block = rng.standard_normal((_BLOCK, _NOISY_CHANNELS)) * self.noise
-            self._rows = self._block.tolist()
-            self._block_index = b
+        if b == self._block_index:
+            return
+        if b != self._next_index:
+            self._start_next(b)
+        while self._next_rows < _BLOCK:
+            self._draw_next_rows(_BLOCK)
+        self._block, self._next_block = self._next_block, self._block
+        self._block_index = b
+        self._next_index = -1
+
+    def _start_next(self, b: int) -> None:
+        self._next_index = b
+        self._next_rng = np.random.default_rng([self.seed, b])
+        self._next_rows = 0
+
+    def _draw_next_rows(self, rows: int) -> None:
+        n = self._next_rows
+        k = min(rows, _BLOCK - n)
+        self._next_block[n:n + k] = self._next_rng.standard_normal((k, _NOISY_CHANNELS)) * self.noise
+        self._next_rows = n + k
+
+    def prefetch(self, tick: int) -> None:
+        """Draw a slice of the block after ``tick``'s when ``tick`` is one of its block's last
+        :data:`_PREFETCH_TICKS` (one call a tick, off the critical path): the Generator on the first such
+        tick, :data:`_PREFETCH_ROWS` rows on each later one.  The values are those of a draw at once."""
+        if _BLOCK - tick % _BLOCK > _PREFETCH_TICKS:
+            return
+        b = tick // _BLOCK + 1
+        if b != self._next_index:
+            self._start_next(b)
+        elif self._next_rows < _BLOCK:
+            self._draw_next_rows(_PREFETCH_ROWS)
 
     def _noise_at(self, tick: int) -> list[float]:
         self._draw(tick)
-        return self._rows[tick % _BLOCK]
+        return self._block[tick % _BLOCK].tolist()
 
     def noise_row(self, tick: int) -> np.ndarray:
         """The noise of tick ``tick`` (mV, channels p1, p2, ptank, xL) as a view of its block."""
