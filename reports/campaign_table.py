@@ -4,11 +4,17 @@ Input format (written by the campaign runner)::
 
     {"campaign": "paper",
      "rows": [{"condition": "table2-1", "controller": "vl",
-               "max_force_error_N": ..., "mean_force_error_N": ...,
-               "max_reduction_pct": ..., "mean_reduction_pct": ...,
-               "paper_max_force_error_N": ... | null, ... ,
+               "paper_max_force_error_N": ..., "paper_mean_force_error_N": ...,
+               "rms_force_error_N": ..., "max_reduction_pct": ..., "mean_reduction_pct": ...,
+               "published_max_force_error_N": ... | null, ... ,
                "threshold": {...} | null, "passed": true | false | null,
                "run_dir": "relative/or/absolute"}, ...]}
+
+Ours carry the run's own names (``paper_max_force_error_N`` is the run's measurement of that
+name, the paper's force from the pressure sensors); the paper's figures are ``published_*``.
+A table of an older format (``hil.paper_table/1`` or ``/2``) named the paper's figures
+``paper_*``: :func:`load_campaign` renames them ``published_*`` and keeps its other
+fields as they were.
 
 A relative ``run_dir`` is relative to the directory of the results file.  Each
 run directory holds ``result.json`` and ``recording.mcap``.
@@ -26,6 +32,19 @@ from hil_shared.rundir import RunDir, read_json_bounded
 
 #: the campaign's table in its output directory (written by ``hil campaign paper``)
 CAMPAIGN_TABLE = "paper_table.json"
+#: formats of paper tables whose ``paper_*`` fields are the paper's published figures
+_PUBLISHED_AS_PAPER = ("hil.paper_table/1", "hil.paper_table/2")
+#: the paper's figures a row carries (``published_<name>``)
+PUBLISHED = ("max_force_error_N", "mean_force_error_N", "max_reduction_pct", "mean_reduction_pct")
+
+
+def current_names(row: dict, fmt: Any) -> dict:
+    """A row of an older paper table with the paper's figures under ``published_*`` (a new table as it is)."""
+    if fmt not in _PUBLISHED_AS_PAPER:
+        return row
+    out = {k: v for k, v in row.items() if not (k.startswith("paper_") and k[6:] in PUBLISHED)}
+    out.update({f"published_{k}": row.get(f"paper_{k}") for k in PUBLISHED})
+    return out
 
 
 @dataclass
@@ -104,7 +123,7 @@ def load_campaign(results: str | os.PathLike | dict, base_dir: str | os.PathLike
             run_dir = Path(rd)
             if not run_dir.is_absolute():
                 run_dir = (base / run_dir).resolve()
-        row = Row(data=raw, run_dir=run_dir)
+        row = Row(data=current_names(raw, doc.get("format")), run_dir=run_dir)
         if run_dir is not None and run_dir.is_dir():
             rj = RunDir(run_dir).result
             row.result, problem = read_json_bounded(rj)

@@ -47,7 +47,7 @@ def better_side(name: str) -> int:
     return 0
 OUTCOME_RANK = {"pass": 0, "fail": 1, "error": 2}
 #: figures of a campaign cell compared by :func:`diff_campaigns`
-CELL_FIGURES = ("max_force_error_N", "mean_force_error_N", "rms_force_error_N", "max_reduction_pct",
+CELL_FIGURES = ("paper_max_force_error_N", "paper_mean_force_error_N", "rms_force_error_N", "max_reduction_pct",
                 "mean_reduction_pct")
 #: settings that differ between any two runs and say nothing (fresh bus per run, output places)
 _NOISE_KEYS = ("bus", "out", "run_dir", "channel", "port")

@@ -106,7 +106,7 @@ def build_report(results_path: str | os.PathLike, out_dir: str | os.PathLike, *,
     figures: list[tuple[str, str]] = []
     for cond in campaign.conditions():
         cells = [Cell(controller=r.controller, series=series_of(recordings.get(i)), outcome=r.data.get("outcome"),
-                      passed=r.data.get("passed"), reason=r.data.get("reason"), max_N=_num(r.get("max_force_error_N")),
+                      passed=r.data.get("passed"), reason=r.data.get("reason"), max_N=_num(r.get("paper_max_force_error_N")),
                       reduction_pct=_num(r.data.get("max_reduction_pct")))
                  for i, r in enumerate(campaign.rows) if r.condition == cond]
         png = condition_figure(cond, cells, out / "figures" / f"force_{_slug(cond)}.png", baseline=baseline)

@@ -7,7 +7,7 @@ from typing import Any
 
 from reports.campaign_table import Campaign, load_campaign
 from reports.paper import label
-from reports.tables import cell_verdict, format_cell, paper_value
+from reports.tables import cell_verdict, format_cell, ours_name, paper_value
 
 __all__ = ["markdown_summary"]
 
@@ -31,7 +31,7 @@ def markdown_summary(results: Campaign | dict | str | os.PathLike) -> str:
               "|---|---|---|---|---|---|---|---|---|---|"]
 
     def pair(r, ix: str) -> str:
-        return f"{format_cell(r.get(ix))} / {format_cell(paper_value(r, r.condition, r.controller, ix))}"
+        return f"{format_cell(r.get(ours_name(ix)))} / {format_cell(paper_value(r, r.condition, r.controller, ix))}"
 
     for r in rows:
         cell = cell_verdict(r.data)

@@ -37,8 +37,13 @@ class TableModel:
 
 
 def paper_value(row: Row | None, condition: str, controller: str, index: str) -> float | None:
-    """The paper's figure for a cell, as the campaign table's row carries it (``paper_<index>``)."""
-    return None if row is None else row.data.get(f"paper_{index}")
+    """The paper's figure for a cell, as the campaign table's row carries it (``published_<index>``)."""
+    return None if row is None else row.data.get(f"published_{index}")
+
+
+def ours_name(index: str) -> str:
+    """The row field of our figure for a paper index: the run's paper measurement for the force errors."""
+    return f"paper_{index}" if index.endswith("_force_error_N") else index
 
 
 def comparison_table(campaign: Campaign, key: str, title: str, conditions: Sequence[str],
@@ -55,7 +60,7 @@ def comparison_table(campaign: Campaign, key: str, title: str, conditions: Seque
                 continue
             cells: list[Any] = [cond, label(ctrl)]
             for ix in indexes:
-                cells += [row.get(ix) if row is not None else None, paper_value(row, cond, ctrl, ix)]
+                cells += [row.get(ours_name(ix)) if row is not None else None, paper_value(row, cond, ctrl, ix)]
             t.rows.append(cells)
     return t
 
@@ -97,15 +102,16 @@ def cell_verdict(data: dict) -> str:
 def results_table(campaign: Campaign, links: dict[int, list[Link]] | None = None) -> TableModel:
     """Every campaign row: our errors and reductions, thresholds, verdicts, files."""
     t = TableModel(key="results", title="All runs", columns=[
-        "condition", "controller", "DUT", "fw version", "max error (N)", "mean error (N)", "rms error (N)",
+        "condition", "controller", "DUT", "fw version", "paper max error (N)", "paper mean error (N)",
+        "rms error (N)",
         "max-error reduction (%)", "mean-error reduction (%)", "threshold", "verdict", "files"])
     for i, r in enumerate(campaign.rows):
         verdict = cell_verdict(r.data)
         if r.data.get("outcome") not in (None, "pass"):
             verdict = f"{verdict} (run {r.data.get('outcome')}: {r.data.get('reason')})"
         t.rows.append([r.condition, label(r.controller), r.data.get("dut") or "-", r.data.get("firmware_version") or "-",
-                       r.get("max_force_error_N"),
-                       r.get("mean_force_error_N"), r.get("rms_force_error_N"),
+                       r.get("paper_max_force_error_N"),
+                       r.get("paper_mean_force_error_N"), r.get("rms_force_error_N"),
                        r.get("max_reduction_pct"), r.get("mean_reduction_pct"),
                        _threshold_text(r.data.get("threshold")), verdict, (links or {}).get(i, [])])
     return t

@@ -66,8 +66,8 @@ def test_malformed_campaign_files_are_rejected_naming_the_key(tmp_path, text, ma
     path.write_text('version = 2\n[matrix]\nconditions = ["table2-1"]\ncontrollers = ["pid", "pl"]\n' + text)
     with pytest.raises(ConfigError, match=match):
         load_campaign_data(path)
-    path.write_text("version = 1\n")
-    with pytest.raises(ConfigError, match="version"):
+    path.write_text("version = 3\n")
+    with pytest.raises(ConfigError, match="version = 3; expected 2 .* or 1: a campaign file with \\[paper\\]"):
         load_campaign_data(path)
 
 
@@ -80,13 +80,13 @@ def _three_cells(tmp_path):
 def test_table_json_round_trips_and_prints_ours_beside_the_papers(tmp_path):
     rows = build_rows(_three_cells(tmp_path), DATA, base_dir=tmp_path)
     assert rows[1]["max_reduction_pct"] == pytest.approx(60.0) and rows[1]["mean_reduction_pct"] == pytest.approx(65.0)
-    assert rows[1]["paper_max_reduction_pct"] == pytest.approx(57.32) and rows[1]["passed"] is True
+    assert rows[1]["published_max_reduction_pct"] == pytest.approx(57.32) and rows[1]["passed"] is True
     assert rows[1]["run_dir"] == "b"
     # no paper band for pt here: the unreported-cell rule judges it, and its run errored, so it cannot pass
     assert rows[2]["max_reduction_pct"] is None and rows[2]["judged_by"] == "rule" and rows[2]["passed"] is False
     assert rows[0]["judged_by"] is None and rows[0]["passed"] is None  # the baseline: nothing to judge
     doc = json.loads(write_paper_table(tmp_path / "paper_table.json", rows, DATA, mode="lockstep").read_text())
-    assert doc["campaign"] == "paper" and doc["format"] == "hil.paper_table/2"
+    assert doc["campaign"] == "paper" and doc["format"] == "hil.paper_table/3"
     assert doc["verdict"]["outcome"] == "error" and doc["passed"] is False
     assert [r["controller"] for r in doc["rows"]] == ["pid", "pl", "pt"]
     text = format_table(rows)
@@ -133,7 +133,8 @@ def test_a_small_real_campaign_writes_the_table_and_the_report(tmp_path, capsys)
     doc = json.loads((tmp_path / "paper_table.json").read_text())
     assert [(r["condition"], r["controller"]) for r in doc["rows"]] == [("table2-1", "pid"), ("table2-1", "pl")]
     pl = doc["rows"][1]
-    expect = (doc["rows"][0]["max_force_error_N"] - pl["max_force_error_N"]) / doc["rows"][0]["max_force_error_N"] * 100
+    pid = doc["rows"][0]
+    expect = (pid["paper_max_force_error_N"] - pl["paper_max_force_error_N"]) / pid["paper_max_force_error_N"] * 100
     assert math.isclose(pl["max_reduction_pct"], expect, rel_tol=1e-9)
     assert pl["threshold"]["max_reduction_pct_band"] == pytest.approx([47.32, 67.32])
     assert pl["verdict"] in ("inside", "outside") and pl["form"] == "paper" and pl["judged_by"] == "band"

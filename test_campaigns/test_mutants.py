@@ -172,7 +172,7 @@ def test_mutant_is_killed_by_a_failed_limit_and_never_errors(mutant, mutant_camp
     runs = mutant_campaign.runs[mutant]
     _check_judged(mutant, runs, hil_record_run)
     killed = mutant_campaign.killed_on(mutant)
-    figures = "; ".join(f"{c.condition}: max {c.max_force_error_N} N, rms {c.rms_force_error_N} N"
+    figures = "; ".join(f"{c.condition}: paper max {c.paper_max_force_error_N} N, rms {c.rms_force_error_N} N"
                         for c in runs)
     assert killed is not None, (f"{mutant} SURVIVED every paper condition (no limit failed): {figures}. "
                                 f"What it breaks: {_docstring(mutant).splitlines()[0]}")

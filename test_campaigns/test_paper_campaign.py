@@ -77,7 +77,7 @@ def test_the_papers_reductions_agree_with_its_errors():
 
 def _cell(cond, ctrl, mx, mn, outcome="pass"):
     return CellRun(cond, ctrl, outcome, None if outcome != "error" else "dut_exited: ...",
-                   max_force_error_N=mx, mean_force_error_N=mn)
+                   paper_max_force_error_N=mx, paper_mean_force_error_N=mn)
 
 
 def test_threshold_check_judges_reductions_against_the_same_campaigns_pid():
@@ -155,10 +155,10 @@ CELLS = DATA.matrix_cells()
 
 def _assert_run_passed(cell, what: str) -> None:
     assert cell.outcome == "pass", f"{what}: run {cell.outcome}: {cell.reason} (run dir {cell.run_dir})"
-    for name in ("max_force_error_N", "mean_force_error_N"):
+    for name in ("paper_max_force_error_N", "paper_mean_force_error_N"):
         v = getattr(cell, name)
         assert v is not None and math.isfinite(v), f"{what}: {name} = {v!r}"
-    assert cell.mean_force_error_N <= cell.max_force_error_N
+    assert cell.paper_mean_force_error_N <= cell.paper_max_force_error_N
 
 
 #: Paper figures inside their band on the calibrated plant with the paper's printed forms (issue 18: pt without a
@@ -225,8 +225,8 @@ def test_paper_cell(condition, controller, campaign, hil_record_run, request):
     verdict = CampaignVerdict.of(rows)
     if threshold is None:
         allowed = 1.0 + campaign.data.unreported.worse_pct / 100.0
-        within = (cell.max_force_error_N <= base.max_force_error_N * allowed
-                  and cell.mean_force_error_N <= base.mean_force_error_N * allowed)
+        within = (cell.paper_max_force_error_N <= base.paper_max_force_error_N * allowed
+                  and cell.paper_mean_force_error_N <= base.paper_mean_force_error_N * allowed)
         assert row["judged_by"] == "rule" and row["passed"] is within, row
         assert (verdict.outcome == "pass") is within and (name in verdict.line()) is not within, verdict.line()
         if (condition, controller) in PINNED_RULE:

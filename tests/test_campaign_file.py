@@ -255,8 +255,8 @@ def test_cli_plan_takes_firmware_args_after_the_double_dash_and_refuses_paper_fl
     assert not (tmp_path / "o").exists()  # the plan runs nothing and writes nothing
     assert main(["campaign", str(path), "--plan", "--controllers", "pid"]) == EXIT_CONFIG
     assert "--controllers belong(s) to hil campaign paper" in capsys.readouterr().err
-    assert main(["campaign", "paper", "--plan"]) == EXIT_CONFIG
-    assert "--plan belong(s) to campaign files" in capsys.readouterr().err
+    assert main(["campaign", "paper", "--junit", str(tmp_path / "j.xml")]) == EXIT_CONFIG
+    assert "--junit belong(s) to campaign files judged by limits" in capsys.readouterr().err
 
 
 def test_hil_report_of_a_campaign_file_directory_shows_cells_and_baseline_side_by_side(tmp_path, capsys):
@@ -281,3 +281,101 @@ def test_hil_report_of_a_campaign_file_directory_shows_cells_and_baseline_side_b
     assert "368.4" in page and "485.1" in page and "baseline firmware 1.4.0" in page
     assert 'href="../cells/x/run-1"' in page
     assert "campaign acme-nightly FAIL: 0/1 cells passed" in page
+
+
+# -- the paper campaign is a campaign file ---------------------------------------------------------------
+
+PAPER_FORMS = ("pid", "pt", "vl", "pl", "vlpl", "fl")
+
+
+def test_the_paper_campaign_is_the_shipped_campaign_file_and_its_data_reads_its_cells(tmp_path):
+    """paper_campaign.toml expands to the cells the paper campaign runs; the data's matrix is read from it."""
+    from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, load_campaign_data
+
+    cf = load_campaign_file(DEFAULT_CAMPAIGN_FILE)
+    assert cf.name == "paper" and cf.paper is not None and cf.paper.baseline == "pid"
+    assert cf.paper.figures == DEFAULT_CAMPAIGN_FILE.parent / "paper.toml"
+    cells = expand(cf, tmp_path)
+    pairs = [(str(c.labels["condition"]), c.firmware.controller) for c in cells]
+    assert len(pairs) == 6 * len(PAPER_FORMS) + 3 * 2  # ours run on the two conditions of the form they extend
+    data = load_campaign_data()
+    assert data.campaign_path == DEFAULT_CAMPAIGN_FILE and data.path == cf.paper.figures
+    assert sorted(pairs) == sorted(data.matrix_cells())
+    assert data.conditions_of["fl+"] == ("table3-1", "table3-2") and "pid" not in data.conditions_of
+    from hil.spec import resolve
+
+    for c in cells[::9]:
+        resolve(c.request)
+
+
+def test_hil_campaign_paper_plan_prints_the_shipped_files_cells_and_runs_nothing(tmp_path, capsys):
+    from hil.cli import main
+    from hil.verdict import EXIT_CONFIG
+
+    assert main(["campaign", "paper", "--plan", "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "campaign paper (" in out and "42 cells:" in out and "fl+/table3-2/" in out
+    assert "against pid on the same condition" in out and not (tmp_path / "o").exists()
+    assert main(["campaign", "paper", "--plan", "--conditions", "table1-1"]) == EXIT_CONFIG
+    assert "it takes no --conditions" in capsys.readouterr().err
+
+
+PAPER_FILE = """
+version = 1
+name = "mine"
+conditions = ["table2-1", "table2-2"]
+[paper]
+figures = "{figures}"
+baseline = "pid"
+[[firmware]]
+name = "pid"
+controller = "pid"
+[[firmware]]
+name = "pl"
+controller = "pl"
+conditions = ["table2-1"]
+"""
+
+
+def test_a_paper_campaign_file_of_your_own_gives_its_cells_and_the_figures_it_names(tmp_path):
+    from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, load_campaign_data
+
+    figures = DEFAULT_CAMPAIGN_FILE.parent / "paper.toml"
+    data = load_campaign_data(write(tmp_path, PAPER_FILE.format(figures=figures)))
+    assert data.matrix_cells() == [("table2-1", "pid"), ("table2-1", "pl"), ("table2-2", "pid")]
+    assert data.threshold("table2-1", "pl").max_band == pytest.approx((47.32, 67.32))
+
+
+@pytest.mark.parametrize("change, message", [
+    (("[paper]", "seeds = [0, 1]\n[paper]"), "options of hil campaign paper\\): unknown key\\(s\\) seeds"),
+    (('baseline = "pid"', 'baseline = "pl"'), "firmware 'pl' is the baseline: it runs on every condition"),
+    (('baseline = "pid"', 'baseline = "pi"'), "paper.baseline = 'pi': expected one of the firmware"),
+    (('name = "pl"\ncontroller = "pl"', 'name = "pl-2"\ncontroller = "pl"'), "named by its id"),
+    (('conditions = ["table2-1"]', 'conditions = ["table3-1"]'), "table3-1 not among the campaign's conditions"),
+    (('figures = "', 'figures = "nowhere/'), "paper.figures = .*no such file"),
+])
+def test_bad_paper_campaign_files_are_refused_naming_the_key(tmp_path, change, message):
+    from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, load_campaign_data
+
+    body = PAPER_FILE.format(figures=DEFAULT_CAMPAIGN_FILE.parent / "paper.toml")
+    assert change[0] in body
+    with pytest.raises(ConfigError, match=message):
+        load_campaign_data(write(tmp_path, body.replace(*change, 1)))
+
+
+def test_the_figures_file_alone_is_refused_and_a_file_without_paper_is_not_the_paper_campaign(tmp_path):
+    from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, load_campaign_data
+    from hil.campaign.runner import run_campaign_file
+
+    with pytest.raises(ConfigError, match="no \\[matrix\\]: a figures file without one is read through"):
+        load_campaign_data(DEFAULT_CAMPAIGN_FILE.parent / "paper.toml")
+    with pytest.raises(ConfigError, match="without \\[paper\\]"):
+        load_campaign_data(NIGHTLY)
+    with pytest.raises(ConfigError, match="runs as the paper campaign"):
+        run_campaign_file(DEFAULT_CAMPAIGN_FILE)
+
+
+def test_a_firmware_entry_runs_on_the_conditions_it_names(tmp_path):
+    body = MATRIX.replace('version = "2.0.0"', 'version = "2.0.0"\nconditions = ["table3-1"]', 1)
+    cells = expand(load_campaign_file(write(tmp_path, body)), tmp_path, versions={"acme": "2.0.0"})
+    assert {c.labels["condition"] for c in cells} == {"table3-1"} and len(cells) == 2 * 2 * 2

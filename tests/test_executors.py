@@ -19,7 +19,7 @@ from hil_shared.errors import ConfigError
 from hil_shared.rundir import RunDir
 
 DURATION_S = 1.4  # past the conditions' 1 s settle time: the metrics window has samples
-FIGURES = ("outcome", "max_force_error_N", "mean_force_error_N", "rms_force_error_N", "max_reduction_pct",
+FIGURES = ("outcome", "paper_max_force_error_N", "paper_mean_force_error_N", "rms_force_error_N", "max_reduction_pct",
            "mean_reduction_pct", "passed")
 
 

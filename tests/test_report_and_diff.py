@@ -74,8 +74,8 @@ def _campaign_dir(tmp_path: Path, runs: dict) -> Path:
     def row(ctrl, run_dir, outcome, passed=None, reason=None):
         res = hil.load_run(run_dir) if run_dir else None
         return {"condition": "table3-1", "controller": ctrl, "outcome": outcome, "reason": reason,
-                "max_force_error_N": res.max_force_error_N if res else None,
-                "mean_force_error_N": res.mean_force_error_N if res else None,
+                "paper_max_force_error_N": res.measurement("paper_max_force_error_N").value if res else None,
+                "paper_mean_force_error_N": res.measurement("paper_mean_force_error_N").value if res else None,
                 "rms_force_error_N": res.rms_force_error_N if res else None,
                 "max_reduction_pct": None, "mean_reduction_pct": None, "threshold": None, "passed": passed,
                 "run_dir": str(Path("..") / run_dir.parent.name / run_dir.name) if run_dir else None}
@@ -194,13 +194,13 @@ def test_hil_diff_of_two_identical_runs_is_empty(runs, tmp_path, capsys):
 
 def test_hil_diff_of_two_campaigns_lists_the_cells_that_got_worse(runs, tmp_path, capsys):
     def table(path: Path, pt_max: float, fl_outcome: str):
-        rows = [{"condition": "table3-1", "controller": "pid", "outcome": "pass", "max_force_error_N": 500.0,
-                 "mean_force_error_N": 200.0, "passed": None, "run_dir": str(runs["a"])},
-                {"condition": "table3-1", "controller": "pt", "outcome": "pass", "max_force_error_N": pt_max,
-                 "mean_force_error_N": 150.0, "max_reduction_pct": (500 - pt_max) / 5, "passed": True,
+        rows = [{"condition": "table3-1", "controller": "pid", "outcome": "pass", "paper_max_force_error_N": 500.0,
+                 "paper_mean_force_error_N": 200.0, "passed": None, "run_dir": str(runs["a"])},
+                {"condition": "table3-1", "controller": "pt", "outcome": "pass", "paper_max_force_error_N": pt_max,
+                 "paper_mean_force_error_N": 150.0, "max_reduction_pct": (500 - pt_max) / 5, "passed": True,
                  "run_dir": str(runs["a2"])},
-                {"condition": "table3-1", "controller": "fl", "outcome": fl_outcome, "max_force_error_N": 300.0,
-                 "mean_force_error_N": 100.0, "passed": None, "run_dir": str(runs["b"])}]
+                {"condition": "table3-1", "controller": "fl", "outcome": fl_outcome, "paper_max_force_error_N": 300.0,
+                 "paper_mean_force_error_N": 100.0, "passed": None, "run_dir": str(runs["b"])}]
         path.mkdir()
         write_json(path / "paper_table.json", {"campaign": "paper", "rows": rows})
         return path
@@ -210,7 +210,7 @@ def test_hil_diff_of_two_campaigns_lists_the_cells_that_got_worse(runs, tmp_path
     assert main(["diff", str(last_night), str(tonight), "--out", str(tmp_path / "d")]) == 1
     text = capsys.readouterr().out
     assert "2 of 3 cells got worse" in text
-    assert "table3-1/pt: max_force_error_N 300.00 -> 420.00" in text
+    assert "table3-1/pt: paper_max_force_error_N 300.00 -> 420.00" in text
     assert "table3-1/fl: outcome pass -> fail" in text
     assert "table3-1/pid" not in text.split("cells got worse", 1)[1]
     assert main(["diff", str(last_night), str(last_night), "--out", str(tmp_path / "d2")]) == 0

@@ -49,15 +49,15 @@ def campaign(tmp_path):
     red_max = (pid["max_force_error_N"] - vl["max_force_error_N"]) / pid["max_force_error_N"] * 100
     red_mean = (pid["mean_force_error_N"] - vl["mean_force_error_N"]) / pid["mean_force_error_N"] * 100
     rows = [
-        {"condition": "table2-1", "controller": "pid", "max_force_error_N": pid["max_force_error_N"],
-         "mean_force_error_N": pid["mean_force_error_N"], "max_reduction_pct": None, "mean_reduction_pct": None,
-         "paper_max_force_error_N": 171.82, "paper_mean_force_error_N": 61.19,
-         "paper_max_reduction_pct": None, "paper_mean_reduction_pct": None,
+        {"condition": "table2-1", "controller": "pid", "paper_max_force_error_N": pid["max_force_error_N"],
+         "paper_mean_force_error_N": pid["mean_force_error_N"], "max_reduction_pct": None, "mean_reduction_pct": None,
+         "published_max_force_error_N": 171.82, "published_mean_force_error_N": 61.19,
+         "published_max_reduction_pct": None, "published_mean_reduction_pct": None,
          "threshold": None, "passed": None, "run_dir": "runs/pid"},
-        {"condition": "table2-1", "controller": "vl", "max_force_error_N": vl["max_force_error_N"],
-         "mean_force_error_N": vl["mean_force_error_N"], "max_reduction_pct": red_max,
-         "mean_reduction_pct": red_mean, "paper_max_force_error_N": 143.57, "paper_mean_force_error_N": 44.40,
-         "paper_max_reduction_pct": 16.44, "paper_mean_reduction_pct": 27.44,
+        {"condition": "table2-1", "controller": "vl", "paper_max_force_error_N": vl["max_force_error_N"],
+         "paper_mean_force_error_N": vl["mean_force_error_N"], "max_reduction_pct": red_max,
+         "mean_reduction_pct": red_mean, "published_max_force_error_N": 143.57, "published_mean_force_error_N": 44.40,
+         "published_max_reduction_pct": 16.44, "published_mean_reduction_pct": 27.44,
          "threshold": {"max_reduction_pct_min": 30.0}, "passed": False,
          "run_dir": str(tmp_path / "runs" / "vl")},  # absolute on purpose
     ]
@@ -121,18 +121,18 @@ def test_report_tables_match_results_and_links_exist(campaign, tmp_path):
 
     t4 = page.tables["paper-table4"]
     pid = _row(t4, "table2-1", "PID")
-    assert pid["max error (N) ours"] == f"{rows[0]['max_force_error_N']:.2f}"
+    assert pid["max error (N) ours"] == f"{rows[0]['paper_max_force_error_N']:.2f}"
     assert pid["max error (N) paper"] == "171.82"
     vl = _row(t4, "table2-1", "VL.")
     assert vl["max-error reduction (%) ours"] == f"{rows[1]['max_reduction_pct']:.2f}"
     assert vl["max-error reduction (%) paper"] == "16.44"
     t5 = page.tables["paper-table5"]
-    assert _row(t5, "table2-1", "VL.")["mean error (N) ours"] == f"{rows[1]['mean_force_error_N']:.2f}"
+    assert _row(t5, "table2-1", "VL.")["mean error (N) ours"] == f"{rows[1]['paper_mean_force_error_N']:.2f}"
     assert _row(t5, "table2-1", "VL.")["mean-error reduction (%) paper"] == "27.44"
 
     res = page.tables["results"]
     assert _row(res, "table2-1", "VL.")["verdict"] == "FAIL"
-    assert _row(res, "table2-1", "PID")["mean error (N)"] == f"{rows[0]['mean_force_error_N']:.2f}"
+    assert _row(res, "table2-1", "PID")["paper mean error (N)"] == f"{rows[0]['paper_mean_force_error_N']:.2f}"
     frames = _row(page.tables["frames"], "table2-1", "PID")
     assert frames["plant lost"] == "3" and frames["dut corrupt"] == "2" and frames["plant sent"] == "1600"
     timing = _row(page.tables["timing"], "table2-1", "VL.")
@@ -158,7 +158,7 @@ def test_markdown_summary_numbers(campaign):
     md = markdown_summary(json.loads(path.read_text()) | {})  # dict input works too
     assert "campaign FAIL: 2/2 runs passed, 0/1 asserted cells" in md
     vl_line = next(line for line in md.splitlines() if line.startswith("| table2-1 | VL."))
-    assert f"{rows[1]['max_force_error_N']:.2f} / 143.57" in vl_line
+    assert f"{rows[1]['paper_max_force_error_N']:.2f} / 143.57" in vl_line
     assert f"{rows[1]['max_reduction_pct']:.2f} / 16.44" in vl_line
     assert "FAIL" in vl_line
 
@@ -171,3 +171,17 @@ def test_lockstep_campaign_draws_no_lateness_plot(tmp_path):
     index = build_report(path, tmp_path / "report", rrd="never")
     assert not (tmp_path / "report" / "figures" / "lateness.png").exists()
     assert "No realtime runs" in index.read_text()
+
+
+def test_an_older_paper_table_reads_with_the_papers_figures_as_published(tmp_path):
+    """Format /2 named the paper's figures paper_*; they load as published_*, and no paper_* is left to be
+    read as ours (paper_max_force_error_N is the run's paper measurement now)."""
+    from reports.campaign_table import load_campaign
+
+    row = {"condition": "table2-1", "controller": "vl", "max_force_error_N": 150.0,
+           "paper_max_force_error_N": 143.57, "paper_max_reduction_pct": 16.44}
+    old = load_campaign({"campaign": "paper", "format": "hil.paper_table/2", "rows": [row]}, tmp_path).rows[0].data
+    assert old["published_max_force_error_N"] == 143.57 and old["published_max_reduction_pct"] == 16.44
+    assert "paper_max_force_error_N" not in old and old["max_force_error_N"] == 150.0
+    new = load_campaign({"campaign": "paper", "format": "hil.paper_table/3", "rows": [row]}, tmp_path).rows[0].data
+    assert new == row

@@ -10,7 +10,8 @@ Your own campaign (``hil campaign FILE.toml``, docs/campaigns.md):
 
 The paper campaign (``hil campaign paper``):
 
-* :mod:`.data` -- its data file (``paper.toml``: matrix, paper figures, thresholds);
+* :mod:`.data` -- its data: the campaign file ``paper_campaign.toml`` (its cells, ``[paper]``) and the
+  figures file ``paper.toml`` it names (paper figures, bands, the rule for unreported cells);
 * :mod:`.engine` -- cells and running them several at a time;
 * :mod:`.table` -- rows, the campaign's verdict, the printed table, ``paper_table.json``;
 * :mod:`.paper` -- the paper campaign (``hil campaign paper``).

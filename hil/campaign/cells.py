@@ -51,8 +51,11 @@ class CellRun:
     controller: str
     outcome: str  # pass | fail | error (the run's own verdict against its limits)
     reason: str | None
-    max_force_error_N: float | None = None
-    mean_force_error_N: float | None = None
+    #: the paper's measurement of the run (``paper_max_force_error_N`` / ``paper_mean_force_error_N`` in its
+    #: result.json: F from the pressure sensors after the paper's filter), the figures compared with the paper
+    paper_max_force_error_N: float | None = None
+    paper_mean_force_error_N: float | None = None
+    #: the run's ``rms_force_error_N`` (the plant's true force, as in its result.json)
     rms_force_error_N: float | None = None
     run_dir: Path | None = None
     simulated_s: float = 0.0
@@ -88,8 +91,9 @@ def dut_text(spec: CellSpec) -> str:
 
 
 def cell_from_result(condition: str, controller: str, res: RunResult, wall_s: float = 0.0) -> CellRun:
-    """The campaign's figures of one run: max and mean error are the paper's measurement (F from the pressure
-    sensors after the paper's Butterworth, ``paper_*_force_error_N``), the ones compared with the paper."""
+    """The campaign's figures of one run, each under the name the run's result.json gives it: the paper's
+    measurement ``paper_max_force_error_N`` / ``paper_mean_force_error_N`` (F from the pressure sensors after
+    the paper's Butterworth: the figures compared with the paper) and the plant's ``rms_force_error_N``."""
     from hil.history import firmware_identity
 
     fw, version = firmware_identity(res)
@@ -97,7 +101,7 @@ def cell_from_result(condition: str, controller: str, res: RunResult, wall_s: fl
     return CellRun(condition=condition, controller=controller, outcome=res.outcome, reason=res.reason,
                    dut=f"reference {res.dut.controller or controller}" if fw == "reference" else fw,
                    firmware_version=version,
-                   max_force_error_N=_finite(fp.max_N), mean_force_error_N=_finite(fp.mean_N),
+                   paper_max_force_error_N=_finite(fp.max_N), paper_mean_force_error_N=_finite(fp.mean_N),
                    rms_force_error_N=_finite(res.force_error.rms_N), run_dir=Path(res.run_dir),
                    simulated_s=_finite(res.duration_s) or 0.0,
                    wall_s=_finite((res.timing or {}).get("run_wall_s")) or wall_s, result=res)

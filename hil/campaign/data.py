@@ -1,12 +1,18 @@
-"""The paper campaign's data file (``paper.toml`` beside this module): matrix, paper figures, thresholds.
+"""The paper campaign's data: its cells (``paper_campaign.toml``) and the paper's figures (``paper.toml``).
 
-:func:`load_campaign_data` reads and validates it (or a user's replacement:
-``--campaign-file FILE`` / ``$HIL_CAMPAIGN_FILE``).  Every error names the file,
-the key and what is allowed.
+The paper campaign is a campaign file (:mod:`.file`) whose ``[paper]`` table names
+the paper's figures file and the baseline firmware: the file says which cells run
+(its conditions, and each firmware's reference controller and conditions), the
+figures file what the paper measured and the band each cell's reductions must lie in.
+:func:`load_campaign_data` reads and validates both into one :class:`CampaignData`
+(or a user's replacement: ``--campaign-file FILE`` / ``$HIL_CAMPAIGN_FILE``, a campaign
+file of that form or an older figures file with its own ``[matrix]`` and ``baseline``).
+Every error names the file, the key and what is allowed.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
@@ -17,7 +23,8 @@ from typing import Any, Mapping, Sequence
 from hil_shared.config import read_toml
 from hil_shared.errors import ConfigError
 
-DEFAULT_CAMPAIGN_FILE = Path(str(resources.files("hil.campaign") / "paper.toml"))
+#: the paper campaign's file (``hil campaign paper``); its ``[paper] figures`` is ``paper.toml``
+DEFAULT_CAMPAIGN_FILE = Path(str(resources.files("hil.campaign") / "paper_campaign.toml"))
 ENV_CAMPAIGN_FILE = "HIL_CAMPAIGN_FILE"
 BASES = ("claim", "reported", "headline", "project")
 _TOP = {"version", "baseline", "matrix", "paper", "cells", "unreported", "fuzz"}
@@ -26,7 +33,8 @@ _CELL_KEYS = {"max_reduction_pct", "mean_reduction_pct", "max_reduction_pct_min"
 _MATRIX_KEYS = {"conditions", "controllers", "conditions_of"}
 _FUZZ_KEYS = {"worse_rel": (0.0, 10.0), "worse_abs_N": (0.0, 1e4), "force_error_bound_N": (1.0, 1e6),
               "floor_margin_Pa": (0.0, 1e7), "relief_margin_Pa": (0.0, 1e8)}
-_ENTRY_FIGURES = ("max_force_error_N", "mean_force_error_N", "max_reduction_pct", "mean_reduction_pct")
+#: the figures a ``[[paper.entries]]`` table may give (the paper's own; campaign rows carry them as ``published_*``)
+PAPER_FIGURES = ("max_force_error_N", "mean_force_error_N", "max_reduction_pct", "mean_reduction_pct")
 
 
 @dataclass(frozen=True)
@@ -117,8 +125,9 @@ class FuzzLimits:
 
 @dataclass(frozen=True)
 class CampaignData:
-    """The validated campaign file."""
+    """The validated paper campaign: its matrix and the paper's figures."""
 
+    #: the paper's figures file (``paper.toml``)
     path: Path
     baseline: str
     conditions: tuple[str, ...]
@@ -132,6 +141,8 @@ class CampaignData:
     unreported: UnreportedRule = field(default_factory=UnreportedRule)
     #: controller -> the conditions it runs on (default: every matrix condition)
     conditions_of: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    #: the campaign file that says which cells run (None: an older figures file with its own [matrix])
+    campaign_path: Path | None = None
 
     def matrix_cells(self, conditions: Sequence[str] | None = None,
                      controllers: Sequence[str] | None = None) -> list[tuple[str, str]]:
@@ -167,24 +178,53 @@ def _ids(value: Any, where: str) -> tuple[str, ...]:
 
 
 def load_campaign_data(path: str | os.PathLike | None = None) -> CampaignData:
-    """Read and validate a campaign file (default: ``$HIL_CAMPAIGN_FILE`` or the packaged ``paper.toml``)."""
-    from dut_adapters.reference.control import CONTROLLERS
+    """Read and validate the paper campaign (default: ``$HIL_CAMPAIGN_FILE`` or the packaged
+    ``paper_campaign.toml`` with the ``paper.toml`` it names)."""
+    from hil.campaign.file import FORMAT_VERSION, load_campaign_file
 
     p = Path(path or os.environ.get(ENV_CAMPAIGN_FILE) or DEFAULT_CAMPAIGN_FILE)
     if not p.is_file():
         raise ConfigError(f"campaign file {str(p)!r} does not exist (--campaign-file or ${ENV_CAMPAIGN_FILE})")
     doc = read_toml(p)
+    if doc.get("version") != FORMAT_VERSION:
+        return _load_figures(p, doc, None)
+    cf = load_campaign_file(p)
+    if cf.paper is None:
+        raise ConfigError(f"{p}: a campaign file without [paper] (figures = ..., baseline = ...): it is not judged "
+                          f"against the paper; run it with hil campaign {p}")
+    fw = {f.name: f for f in cf.firmware}
+    matrix = {"conditions": list(cf.conditions), "controllers": [f.controller for f in cf.firmware],
+              "conditions_of": {f.controller: list(f.conditions) for f in cf.firmware if f.conditions}}
+    fp = cf.paper.figures
+    data = _load_figures(fp, read_toml(fp), (fw[cf.paper.baseline].controller, matrix))
+    return dataclasses.replace(data, campaign_path=cf.path)
+
+
+def _load_figures(p: Path, doc: Mapping[str, Any], given: tuple[str, Mapping[str, Any]] | None) -> CampaignData:
+    """The figures file ``p``; the baseline and matrix ``given`` by the campaign file that names it, or its own."""
+    from dut_adapters.reference.control import CONTROLLERS
+
     where = str(p)
     unknown = set(doc) - _TOP
     if unknown:
         raise ConfigError(f"{where}: unknown top-level key(s) {', '.join(sorted(unknown))}; "
                           f"allowed: {', '.join(sorted(_TOP))}")
     if doc.get("version") != 2:
-        raise ConfigError(f"{where}: version = {doc.get('version')!r}; expected 2")
-    baseline = doc.get("baseline", "pid")
+        raise ConfigError(f"{where}: version = {doc.get('version')!r}; expected 2 (the paper's figures file), or "
+                          f"1: a campaign file with [paper] figures = ...")
+    if given is not None:
+        for k in ("baseline", "matrix"):
+            if k in doc:
+                raise ConfigError(f"{where}: {k}: the campaign file that names this figures file says which "
+                                  f"cells run and the baseline; remove {k} here")
+        baseline, matrix = given
+    else:
+        if "matrix" not in doc:
+            raise ConfigError(f"{where}: no [matrix]: a figures file without one is read through the campaign file "
+                              f"that names it ([paper] figures = ...; the shipped one is {DEFAULT_CAMPAIGN_FILE})")
+        baseline, matrix = doc.get("baseline", "pid"), doc["matrix"]
     if baseline not in CONTROLLERS:
         raise ConfigError(f"{where}: baseline = {baseline!r}; expected one of {', '.join(CONTROLLERS)}")
-    matrix = doc.get("matrix", {})
     if not isinstance(matrix, Mapping):
         raise ConfigError(f"{where}: [matrix] must be a table")
     bad_keys = set(matrix) - _MATRIX_KEYS
@@ -280,7 +320,7 @@ def _paper(raw: Any, where: str) -> tuple[dict, str, tuple[dict, ...]]:
         if not isinstance(e, Mapping) or not isinstance(e.get("condition"), str) or not isinstance(
                 e.get("controller"), str):
             raise ConfigError(f"{here}: needs condition and controller")
-        fig = {k: _num(e[k], f"{here}.{k}") for k in _ENTRY_FIGURES if e.get(k) is not None}
+        fig = {k: _num(e[k], f"{here}.{k}") for k in PAPER_FIGURES if e.get(k) is not None}
         fig.update({k: str(e[k]) for k in ("table", "note") if e.get(k) is not None})
         entries[(e["condition"], e["controller"])] = fig
     claims = tuple(dict(c) for c in raw.get("claims", []) if isinstance(c, Mapping))

@@ -72,8 +72,9 @@ def run_cells(cells: Sequence[CellSpec], jobs: int = 1, progress: Progress | Non
         k = next(counter)
         state = c.outcome if c.outcome == "pass" else f"{c.outcome.upper()} ({c.reason})"
         label = "" if c.variant is None else f" (variant {c.variant})"
-        progress.line(f"[{k}/{len(cells)}] {c.condition} {c.controller}{label}: {state}, max {_fmt(c.max_force_error_N)} N, "
-                      f"mean {_fmt(c.mean_force_error_N)} N, {c.wall_s:.1f} s wall; elapsed "
+        progress.line(f"[{k}/{len(cells)}] {c.condition} {c.controller}{label}: {state}, "
+                      f"paper max {_fmt(c.paper_max_force_error_N)} N, mean {_fmt(c.paper_mean_force_error_N)} N, "
+                      f"{c.wall_s:.1f} s wall; elapsed "
                       f"{time.monotonic() - t0:.0f} s, {eta_text(time.monotonic() - t0, done_s, total_s)}")
 
     if executor.parallel and len(cells) > 1:

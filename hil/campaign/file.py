@@ -18,6 +18,7 @@ The sections::
     name = "acme-fw"
     cmd = ["./build/acme_fw", "--can", "hil"]  # or: controller = "pid" (a shipped reference controller)
     version = "1.4.2"                # or: version_cmd = ["git", "describe", "--always"]
+    conditions = ["table1-1"]        # optional: runs on these of the campaign's conditions only
 
     [[plant]]                        # default: one entry, the nominal plant
     name = "nominal"
@@ -47,6 +48,14 @@ The sections::
     [baseline]                       # judged only with --baseline DIR: against the same cell there
     max_force_error_N = "<= 1.05 x baseline"
     mean_force_error_N = "<= 1.05 x baseline + 2"
+
+A campaign judged against the paper (``hil campaign paper`` is the shipped
+``paper_campaign.toml``) has a ``[paper]`` table instead of seeds, plants, faults,
+limits and ``[baseline]``; its firmware are reference controllers named by their ids::
+
+    [paper]
+    figures = "paper.toml"           # the paper's figures, bands and rule (hil.campaign.data)
+    baseline = "pid"                 # the firmware every reduction is computed against
 """
 
 from __future__ import annotations
@@ -65,8 +74,12 @@ from hil_shared.run_settings import MODES
 
 FORMAT_VERSION = 1
 _TOP = {"version", "name", "description", "mode", "duration_s", "seeds", "conditions", "conditions_file",
-        "firmware", "plant", "faults", "limits", "baseline", "jobs", "record"}
-_FIRMWARE_KEYS = {"name", "cmd", "controller", "version", "version_cmd", "env", "adapter", "nominal_set"}
+        "firmware", "plant", "faults", "limits", "baseline", "jobs", "record", "paper"}
+_FIRMWARE_KEYS = {"name", "cmd", "controller", "version", "version_cmd", "env", "adapter", "nominal_set",
+                  "conditions"}
+#: what a campaign judged against the paper may state (the rest are options of ``hil campaign paper``)
+_PAPER_TOP = {"version", "name", "description", "conditions", "firmware", "paper"}
+_PAPER_FIRMWARE_KEYS = {"name", "controller", "conditions"}
 _PLANT_KEYS = {"name", "draws", "seed", "file", "set", "keys"}
 _FAULT_KEYS = {"name", "faults", "file"}
 #: what a cell is labelled by (and what ``[[limits.cell]].where`` may match)
@@ -87,6 +100,8 @@ class FirmwareEntry:
     env: Mapping[str, str] = field(default_factory=dict)
     adapter: str = "process"
     nominal_set: Mapping[str, Any] = field(default_factory=dict)
+    #: the campaign's conditions this firmware runs on (None: every one)
+    conditions: tuple[str, ...] | None = None
 
     def describe(self) -> str:
         import shlex
@@ -149,6 +164,14 @@ class RelativeLimit:
 
 
 @dataclass(frozen=True)
+class PaperJudgement:
+    """``[paper]``: the cells are judged against the paper's figures file, reductions against ``baseline``."""
+
+    figures: Path
+    baseline: str
+
+
+@dataclass(frozen=True)
 class CampaignFile:
     """A validated campaign file (see the module docstring)."""
 
@@ -169,6 +192,8 @@ class CampaignFile:
     baseline: tuple[RelativeLimit, ...] = ()
     jobs: int | None = None
     record: bool = True
+    #: ``[paper]``: judged against the paper (``hil campaign paper``), not by limits and a baseline
+    paper: PaperJudgement | None = None
 
     def limits_for(self, labels: Mapping[str, Any]) -> tuple[Limit, ...]:
         """The campaign's limits for one cell: campaign-wide, then its condition's, then every matching cell entry."""
@@ -229,7 +254,7 @@ def _unique(names: Sequence[str], where: str) -> None:
         seen.add(n)
 
 
-def _firmware(raw: Mapping[str, Any], where: str) -> FirmwareEntry:
+def _firmware(raw: Mapping[str, Any], where: str, campaign_conditions: Sequence[str]) -> FirmwareEntry:
     from dut_adapters.reference.control import CONTROLLERS
 
     _unknown(raw, _FIRMWARE_KEYS, where)
@@ -256,8 +281,19 @@ def _firmware(raw: Mapping[str, Any], where: str) -> FirmwareEntry:
     nominal_set = _table(raw.get("nominal_set", {}), f"{where}.nominal_set")
     if nominal_set and ctrl is None:
         raise ConfigError(f"{where}.nominal_set: only for a reference controller (controller = ...)")
+    conds = raw.get("conditions")
+    if conds is not None:
+        if not isinstance(conds, list) or not conds or not all(isinstance(c, str) for c in conds):
+            raise ConfigError(f"{where}.conditions = {conds!r}: expected a non-empty list of the campaign's "
+                              f"condition ids")
+        bad = [c for c in conds if c not in campaign_conditions]
+        if bad:
+            raise ConfigError(f"{where}.conditions: {', '.join(bad)} not among the campaign's conditions "
+                              f"({', '.join(campaign_conditions)})")
+        _unique(conds, f"{where}.conditions")
+        conds = tuple(conds)
     return FirmwareEntry(name=name, cmd=cmd, controller=ctrl, version=version, version_cmd=version_cmd,
-                         env=dict(env), adapter=adapter, nominal_set=dict(nominal_set))
+                         env=dict(env), adapter=adapter, nominal_set=dict(nominal_set), conditions=conds)
 
 
 def _int(value: Any, where: str, lo: int, hi: int) -> int:
@@ -359,6 +395,33 @@ def _limits(raw: Any, where: str, conditions: Sequence[str]) -> tuple[tuple[Limi
     return top, cond_limits, tuple(cells)
 
 
+def _paper(doc: Mapping[str, Any], where: str, base: Path, firmware: Sequence[FirmwareEntry]) -> PaperJudgement:
+    """``[paper]``, and that the rest of the file is what ``hil campaign paper`` takes from a file."""
+    _unknown(doc, _PAPER_TOP, f"{where} (a campaign judged against the paper: its mode, duration, seed, plant and "
+                              f"limits are options of hil campaign paper)")
+    for i, fw in enumerate(firmware):
+        _unknown(doc["firmware"][i], _PAPER_FIRMWARE_KEYS, f"{where}: firmware[{i}] (judged against the paper)")
+        if fw.controller != fw.name:
+            raise ConfigError(f"{where}: firmware[{i}]: name = {fw.name!r}, controller = {fw.controller!r}: judged "
+                              f"against the paper, a firmware is a reference controller named by its id "
+                              f"(--dut-cmd runs your firmware in its place)")
+    raw = _table(doc["paper"], f"{where}: paper")
+    _unknown(raw, {"figures", "baseline"}, f"{where}: paper")
+    figures = raw.get("figures")
+    if not isinstance(figures, str):
+        raise ConfigError(f"{where}: paper.figures = {figures!r}: expected the path of the paper's figures file")
+    path = (base / figures).resolve()
+    if not path.is_file():
+        raise ConfigError(f"{where}: paper.figures = {figures!r}: no such file ({path})")
+    names = [f.name for f in firmware]
+    baseline = raw.get("baseline")
+    if baseline not in names:
+        raise ConfigError(f"{where}: paper.baseline = {baseline!r}: expected one of the firmware ({', '.join(names)})")
+    if next(f for f in firmware if f.name == baseline).conditions is not None:
+        raise ConfigError(f"{where}: firmware {baseline!r} is the baseline: it runs on every condition")
+    return PaperJudgement(figures=path, baseline=baseline)
+
+
 def load_campaign_file(path: str | os.PathLike) -> CampaignFile:
     """Read and validate a campaign file; ConfigError naming the file and the key otherwise."""
     p = Path(path)
@@ -411,9 +474,10 @@ def load_campaign_file(path: str | os.PathLike) -> CampaignFile:
     for cid in conds_raw:
         get_condition(cid, cfiles)  # ConfigError naming the id and the known ones
     _unique(conds_raw, f"{where}: conditions")
-    firmware = tuple(_firmware(f, f"{where}: firmware[{i}]")
+    firmware = tuple(_firmware(f, f"{where}: firmware[{i}]", conds_raw)
                      for i, f in enumerate(_entries(doc.get("firmware"), f"{where}: firmware")))
     _unique([f.name for f in firmware], f"{where}: firmware")
+    paper = _paper(doc, where, base, firmware) if "paper" in doc else None
     plants = (tuple(_plant(e, f"{where}: plant[{i}]", base) for i, e in enumerate(_entries(doc["plant"],
                                                                                            f"{where}: plant")))
               if "plant" in doc else (PlantEntry("nominal"),))
@@ -436,8 +500,9 @@ def load_campaign_file(path: str | os.PathLike) -> CampaignFile:
                       duration_s=None if duration is None else float(duration), seeds=seeds,
                       conditions_file=tuple(cfiles), plants=plants, faults=faults, limits=top,
                       condition_limits=cond_limits, cell_limits=cell_limits, baseline=baseline, jobs=jobs,
-                      record=record)
-    n = len(firmware) * len(cf.conditions) * len(seeds) * sum(max(1, e.draws) for e in plants) * len(faults)
+                      record=record, paper=paper)
+    n = (sum(len(f.conditions or cf.conditions) for f in firmware) * len(seeds)
+         * sum(max(1, e.draws) for e in plants) * len(faults))
     if n > MAX_CELLS:
         raise ConfigError(f"{where}: the matrix has {n} cells; a campaign may have at most {MAX_CELLS}")
     return cf

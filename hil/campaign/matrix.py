@@ -131,7 +131,7 @@ def expand(cf: CampaignFile, out: Path, *, bus: Any = None, versions: Mapping[st
         else:
             dut = DutChoice(controller=fw.controller, dut_name=fw.name, firmware_version=versions.get(fw.name))
             ref = ReferenceOptions(controller=fw.controller, nominal_set=dict(fw.nominal_set))
-        for cond in cf.conditions:
+        for cond in fw.conditions or cf.conditions:
             for seed in cf.seeds:
                 for plant_name, plant_file, plant_set in plants:
                     for fe in cf.faults:
@@ -197,6 +197,9 @@ def plan_text(cf: CampaignFile, cells: Sequence[MatrixCell], jobs: int, probe_s:
              f"  faults:     {', '.join(f.name for f in cf.faults)}",
              f"  mode:       {cf.mode}" + (f", every cell {cf.duration_s:g} s" if cf.duration_s else ""),
              f"  baseline:   " + ("; ".join(r.text() for r in cf.baseline) if cf.baseline else "(none declared)"),
+             *([f"  judged:     against the paper's figures in {cf.paper.figures}: each firmware's reductions of "
+                f"the paper's max and mean force error (paper_max_force_error_N, paper_mean_force_error_N) "
+                f"against {cf.paper.baseline} on the same condition (hil campaign paper)"] if cf.paper else []),
              "", f"{len(cells)} cells:"]
     width = max((len(c.key) for c in cells), default=0)
     for i, c in enumerate(cells, 1):

@@ -1,8 +1,8 @@
 """The paper campaign: conditions x controllers, reductions against PID, thresholds, table, report.
 
 ``hil campaign paper`` (and :func:`run_paper_campaign`) runs every cell of the
-matrix in the campaign file (``paper.toml``: the paper's six conditions and the
-reference controllers), computes each compensated controller's reduction of the
+paper campaign's file (``paper_campaign.toml``: the paper's six conditions and the
+reference controllers, judged against the figures in ``paper.toml``), computes each compensated controller's reduction of the
 max and mean force error against the PID baseline of the *same* campaign (same
 plant, mode, duration, seed), judges the asserted cells against their thresholds,
 prints ours beside the paper's figures, writes ``DIR/paper_table.json`` and builds
@@ -60,8 +60,9 @@ class CampaignSettings:
     nominal_set: Mapping[str, Any] = borrow(ReferenceOptions, "nominal_set", scopes=H)
     jobs: int | None = setting(None, "runs at a time (default: 2 in lockstep on 2+ cores, 1 in realtime)",
                                type=int, min=1, max=256, scopes=H)
-    campaign_file: str | None = setting(None, "campaign data file (default: $HIL_CAMPAIGN_FILE or the packaged "
-                                        "paper.toml)", kind="path", scopes=H)
+    campaign_file: str | None = setting(None, "the paper campaign's file: a campaign file with [paper] (default: "
+                                        "$HIL_CAMPAIGN_FILE or the packaged paper_campaign.toml), or an older "
+                                        "figures file with its own [matrix]", kind="path", scopes=H)
     report: bool = setting(True, "build the HTML report", type=bool, scopes=H)
     rrd: str = setting("failed", "rerun .rrd files in the report: for runs that did not pass, for all, or none",
                        type=str, choices=("failed", "always", "never"), scopes=H)

@@ -249,6 +249,9 @@ def run_campaign_file(path: str | Path, cs: FileCampaignSettings | None = None, 
     cs = cs or FileCampaignSettings()
     stream = stream if stream is not None else sys.stdout
     cf = load_campaign_file(path)
+    if cf.paper is not None:
+        raise ConfigError(f"{cf.path}: [paper]: judged against the paper's figures, it runs as the paper campaign "
+                          f"(hil campaign {cf.path}, or hil.campaign.run_paper_campaign with campaign_file)")
     out = Path(cs.out).resolve()
     if out.exists() and not out.is_dir():
         raise ConfigError(f"campaign output {out}: exists and is not a directory")

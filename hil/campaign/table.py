@@ -18,7 +18,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import math
 
-from hil.campaign.data import CampaignData, Threshold, UnreportedRule, band_text
+from hil.campaign.data import PAPER_FIGURES, CampaignData, Threshold, UnreportedRule, band_text
 from hil.campaign.engine import CellRun
 from hil_shared.metrics import reduction_rate_pct
 from reports.tables import cell_verdict
@@ -29,7 +29,9 @@ except ImportError:  # pragma: no cover - the reference package is part of the d
     OUR_CONTROLLERS = ()
 from hil_shared.rundir import write_json
 
-TABLE_FORMAT = "hil.paper_table/2"
+#: /3: ours under the run's own names (``paper_max_force_error_N`` ...), the paper's figures as ``published_*``
+TABLE_FORMAT = "hil.paper_table/3"
+
 
 
 def _band_verdict(th: Threshold, max_red: float | None, mean_red: float | None,
@@ -64,7 +66,7 @@ def _rule_verdict(rule: UnreportedRule, cell: CellRun, base: CellRun | None,
     why = _runs_missing(cell, base, baseline)
     if not why:
         for ix in ("max", "mean"):
-            ours, theirs = getattr(cell, f"{ix}_force_error_N"), getattr(base, f"{ix}_force_error_N")
+            ours, theirs = getattr(cell, f"paper_{ix}_force_error_N"), getattr(base, f"paper_{ix}_force_error_N")
             if ours is None or theirs is None:
                 why.append(f"{ix} force error undefined (needs both runs' {ix} error)")
             elif ours > rule.allowed_N(theirs):
@@ -96,8 +98,8 @@ def build_rows(cells: Iterable[CellRun], data: CampaignData, base_dir: Path | No
         base = base_of.get(c.condition)
         max_red = mean_red = None
         if c.controller != data.baseline and base is not None and c.ok and base.ok:
-            max_red = reduction_rate_pct(base.max_force_error_N, c.max_force_error_N)
-            mean_red = reduction_rate_pct(base.mean_force_error_N, c.mean_force_error_N)
+            max_red = reduction_rate_pct(base.paper_max_force_error_N, c.paper_max_force_error_N)
+            mean_red = reduction_rate_pct(base.paper_mean_force_error_N, c.paper_mean_force_error_N)
         th = data.threshold(c.condition, c.controller)
         verdict, why, figures, judged_by = None, [], [], None
         if th is not None:
@@ -122,13 +124,11 @@ def build_rows(cells: Iterable[CellRun], data: CampaignData, base_dir: Path | No
             "condition": c.condition, "controller": c.controller,
             "dut": c.dut, "firmware_version": c.firmware_version,
             "outcome": c.outcome, "ok": c.ok, "reason": c.reason,
-            "max_force_error_N": c.max_force_error_N, "mean_force_error_N": c.mean_force_error_N,
+            "paper_max_force_error_N": c.paper_max_force_error_N,
+            "paper_mean_force_error_N": c.paper_mean_force_error_N,
             "rms_force_error_N": c.rms_force_error_N,
             "max_reduction_pct": max_red, "mean_reduction_pct": mean_red,
-            "paper_max_force_error_N": paper.get("max_force_error_N"),
-            "paper_mean_force_error_N": paper.get("mean_force_error_N"),
-            "paper_max_reduction_pct": paper.get("max_reduction_pct"),
-            "paper_mean_reduction_pct": paper.get("mean_reduction_pct"),
+            **{f"published_{k}": paper.get(k) for k in PAPER_FIGURES},
             "threshold": th.as_dict() if th is not None else None,
             "band": ({ix: list(b) for ix, b in th.bands() if b is not None} if th is not None else None),
             "form": "ours" if c.controller in OUR_CONTROLLERS else "paper",
@@ -152,8 +152,10 @@ def _variant_summary(c: CellRun, variants: Sequence[CellRun], baseline: str) -> 
         v, b = mine[i], bases.get(i)
         ok = v.ok and b is not None and b.ok
         per.append({"variant": i, "outcome": v.outcome,
-                    "max_reduction_pct": reduction_rate_pct(b.max_force_error_N, v.max_force_error_N) if ok else None,
-                    "mean_reduction_pct": reduction_rate_pct(b.mean_force_error_N, v.mean_force_error_N) if ok else None})
+                    "max_reduction_pct": reduction_rate_pct(b.paper_max_force_error_N, v.paper_max_force_error_N)
+                    if ok else None,
+                    "mean_reduction_pct": reduction_rate_pct(b.paper_mean_force_error_N, v.paper_mean_force_error_N)
+                    if ok else None})
     out: dict[str, Any] = {"variants": per}
     for ix in ("max", "mean"):
         vals = [p[f"{ix}_reduction_pct"] for p in per if p[f"{ix}_reduction_pct"] is not None]
@@ -297,10 +299,10 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
             "rule" if r.get("judged_by") == "rule" else "-")
         cell = cell_verdict(r)  # the one label of a cell's verdict (the report's tables use it too)
         lines.append([r["condition"], r["controller"], r.get("form", "-"), r.get("outcome", "-"),
-                      _fmt(r.get("max_force_error_N")), _fmt(r.get("paper_max_force_error_N")),
-                      _fmt(r.get("mean_force_error_N")), _fmt(r.get("paper_mean_force_error_N")),
-                      _fmt(r.get("max_reduction_pct")), _fmt(r.get("paper_max_reduction_pct")),
-                      _fmt(r.get("mean_reduction_pct")), _fmt(r.get("paper_mean_reduction_pct")),
+                      _fmt(r.get("paper_max_force_error_N")), _fmt(r.get("published_max_force_error_N")),
+                      _fmt(r.get("paper_mean_force_error_N")), _fmt(r.get("published_mean_force_error_N")),
+                      _fmt(r.get("max_reduction_pct")), _fmt(r.get("published_max_reduction_pct")),
+                      _fmt(r.get("mean_reduction_pct")), _fmt(r.get("published_mean_reduction_pct")),
                       th_text, cell, r.get("dut") or "-", r.get("firmware_version") or "-"])
         if with_variants:
             worst = "-" if "variants" not in r else (f"{_fmt(r.get('worst_max_reduction_pct'))} / "

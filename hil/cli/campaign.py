@@ -3,10 +3,13 @@
 A campaign file (``docs/campaigns.md``) names firmware, conditions, seeds, plant
 variants, fault schedules, mode and limits; its options are
 :class:`~hil.campaign.runner.FileCampaignSettings` (``--plan``, ``--baseline``,
-``--junit`` ...).  ``paper`` is the paper campaign, whose options are
+``--junit`` ...).  ``paper`` is the shipped campaign file ``paper_campaign.toml``
+(or ``--campaign-file``), whose ``[paper]`` table judges its cells against the
+paper's figures; such a file runs with the options of
 :class:`~hil.campaign.paper.CampaignSettings` (the run options among them are the
-run's own declarations).  Arguments after ``--`` are appended to every external
-firmware's command.  The last line printed states the campaign's outcome and why.
+run's own declarations), and ``--plan`` prints its cells.  Arguments after ``--``
+are appended to every external firmware's command.  The last line printed states
+the campaign's outcome and why.
 """
 
 from __future__ import annotations
@@ -22,45 +25,57 @@ def configure(p: argparse.ArgumentParser) -> None:
     from hil.campaign.runner import FileCampaignSettings
 
     p.add_argument("campaign", metavar="FILE.toml|paper",
-                   help="a campaign file (docs/campaigns.md), or paper: the paper's conditions x controllers; "
-                        "arguments after -- are appended to every external firmware's command")
+                   help="a campaign file (docs/campaigns.md), or paper: the shipped campaign file of the paper's "
+                        "conditions x controllers; arguments after -- are appended to every external firmware's "
+                        "command")
     p.add_argument("--quiet", "-q", action="store_true", help="no per-run progress lines")
     settings.add_arguments(p, CampaignSettings, title="paper campaign (hil campaign paper)")
     shared = {s.name for s in settings.settings_of(CampaignSettings)}
     settings.add_arguments(p, FileCampaignSettings, exclude=shared, title="campaign file (hil campaign FILE)")
 
 
-def _paper_only(args: argparse.Namespace) -> list[str]:
-    """Flags of ``hil campaign paper`` that a campaign file states itself (given with a file: an error)."""
-    from hil.campaign.paper import CampaignSettings
-    from hil.campaign.runner import FileCampaignSettings
-
-    mine = {s.name for s in settings.settings_of(FileCampaignSettings)}
+def _given(args: argparse.Namespace, cls: type, besides: type) -> list[str]:
+    """Flags given of ``cls`` that ``besides`` does not have (settings groups by their given members)."""
+    theirs = {s.name for s in settings.settings_of(besides)}
     given = []
-    for s in settings.settings_of(CampaignSettings):
+    for s in settings.settings_of(cls):
         names = [s.name] if s.kind != "group" else [a for a in vars(args) if a.startswith(s.name + "_")]
         for n in names:
-            if hasattr(args, n) and n not in mine and not n.startswith("bus_"):
+            if hasattr(args, n) and n not in theirs and not n.startswith("bus_"):
                 given.append("--" + n.replace("_", "-"))
     return given
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.campaign == "paper":
-        from hil.campaign.paper import CampaignSettings, run_paper_campaign
-        from hil.campaign.runner import FileCampaignSettings
+def _judged_against_the_paper(campaign: str) -> bool:
+    """``paper``, or a campaign file with a ``[paper]`` table."""
+    if campaign == "paper":
+        return True
+    from hil.campaign.file import load_campaign_file
 
-        file_only = [s.name for s in settings.settings_of(FileCampaignSettings)
-                     if hasattr(args, s.name) and s.name not in {x.name for x in settings.settings_of(CampaignSettings)}]
-        if file_only or args.firmware_args:
-            raise ConfigError(f"hil campaign paper: {', '.join('--' + n.replace('_', '-') for n in file_only) or '--'}"
-                              f" belong(s) to campaign files (hil campaign FILE.toml)")
-        cs = settings.load(CampaignSettings, args=args, where="hil campaign")
-        result = run_paper_campaign(cs, progress=not args.quiet)
-        return result.exit_code(ignore_thresholds=cs.ignore_thresholds)
+    return load_campaign_file(campaign).paper is not None
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.campaign.paper import CampaignSettings
     from hil.campaign.runner import FileCampaignSettings, plan, run_campaign_file
 
-    bad = _paper_only(args)
+    if _judged_against_the_paper(args.campaign):
+        from hil.campaign.paper import run_paper_campaign
+
+        file_only = [f for f in _given(args, FileCampaignSettings, CampaignSettings) if f != "--plan"]
+        if file_only or args.firmware_args:
+            raise ConfigError(f"hil campaign {args.campaign}: {', '.join(file_only) or '--'} belong(s) to campaign "
+                              f"files judged by limits and a baseline (hil campaign FILE.toml)")
+        if args.campaign != "paper" and hasattr(args, "campaign_file"):
+            raise ConfigError(f"hil campaign {args.campaign}: give the campaign file once (here, or as "
+                              f"hil campaign paper --campaign-file FILE)")
+        over = {"campaign_file": args.campaign} if args.campaign != "paper" else None
+        cs = settings.load(CampaignSettings, args=args, where="hil campaign", overrides=over)
+        if getattr(args, "plan", False):
+            return _paper_plan(args, cs)
+        result = run_paper_campaign(cs, progress=not args.quiet)
+        return result.exit_code(ignore_thresholds=cs.ignore_thresholds)
+    bad = _given(args, CampaignSettings, FileCampaignSettings)
     if bad:
         raise ConfigError(f"hil campaign {args.campaign}: {', '.join(bad)} belong(s) to hil campaign paper; a "
                           f"campaign file states its own matrix, mode and limits (docs/campaigns.md)")
@@ -70,3 +85,20 @@ def run(args: argparse.Namespace) -> int:
         print(plan(args.campaign, cs))
         return 0
     return run_campaign_file(args.campaign, cs, progress=not args.quiet).exit_code
+
+
+def _paper_plan(args: argparse.Namespace, cs) -> int:
+    """``hil campaign paper --plan``: the cells of the paper campaign's file, as the file states them."""
+    from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, ENV_CAMPAIGN_FILE
+    from hil.campaign.paper import CampaignSettings
+    from hil.campaign.runner import FileCampaignSettings, plan
+
+    shaping = [f for f in _given(args, CampaignSettings, FileCampaignSettings) if f != "--campaign-file"]
+    if shaping:
+        raise ConfigError(f"hil campaign {args.campaign} --plan prints the campaign file's cells as it states them; "
+                          f"it takes no {', '.join(shaping)}")
+    import os
+
+    path = cs.campaign_file or os.environ.get(ENV_CAMPAIGN_FILE) or DEFAULT_CAMPAIGN_FILE
+    print(plan(path, FileCampaignSettings(out=cs.out, jobs=cs.jobs, bus=cs.bus)))
+    return 0
