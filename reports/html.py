@@ -129,8 +129,9 @@ def build_report(results_path: str | os.PathLike, out_dir: str | os.PathLike, *,
         parts.append("<h2>Problems</h2><ul id='problems'>"
                      + "".join(f"<li>{html.escape(p)}</li>" for p in problems) + "</ul>")
     parts.append("<h2>Paper vs. ours</h2>")
+    figures_file = campaign.meta.get("figures_file") or campaign.meta.get("campaign_file") or "paper.toml"
     parts.append(f"<p class='note'>Paper numbers (carried in the campaign file, "
-                 f"{html.escape(Path(str(campaign.meta.get('campaign_file') or 'paper.toml')).name)}): "
+                 f"{html.escape(Path(str(figures_file)).name)}): "
                  f"{html.escape(paper['source'])}. "
                  "The paper's rig is not this emulator: compare trends (reductions against PID), "
                  "not absolute errors.</p>")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -87,6 +88,7 @@ def test_table_json_round_trips_and_prints_ours_beside_the_papers(tmp_path):
     assert rows[0]["judged_by"] is None and rows[0]["passed"] is None  # the baseline: nothing to judge
     doc = json.loads(write_paper_table(tmp_path / "paper_table.json", rows, DATA, mode="lockstep").read_text())
     assert doc["campaign"] == "paper" and doc["format"] == "hil.paper_table/3"
+    assert Path(doc["campaign_file"]).name == "paper_campaign.toml" and Path(doc["figures_file"]).name == "paper.toml"
     assert doc["verdict"]["outcome"] == "error" and doc["passed"] is False
     assert [r["controller"] for r in doc["rows"]] == ["pid", "pl", "pt"]
     text = format_table(rows)

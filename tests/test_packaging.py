@@ -16,6 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA_FILES = ("hil_shared/protocol/pcds.dbc", "hil_shared/conditions.toml", "hil/campaign/paper.toml",
+              "hil/campaign/paper_campaign.toml",
               "plant_emulator/model/default_params.toml", "plant_emulator/model/rigs.toml", "dut_adapters/reference/nominal_params.toml",
               "dut_adapters/c/kit/hil_dut.h", "dut_adapters/c/kit/hil_dut.c", "dut_adapters/c/kit/hil_bus.c",
               "dut_adapters/c/examples/pid_firmware.c")
@@ -51,6 +52,7 @@ def test_an_installed_wheel_finds_its_data_outside_the_checkout(wheel, tmp_path)
             "from hil_shared.conditions import builtin_conditions; from plant_emulator.model.params import load_plant_params; "
             "from dut_adapters.reference.nominal import load_nominal_params; from hil_shared.protocol.codec import Protocol; "
             "d = load_campaign_data(); assert str(d.path).startswith(sys.argv[1]), d.path; "
+            "assert str(d.campaign_path).startswith(sys.argv[1]), d.campaign_path; "
             "assert len(d.cells) >= 10 and len(builtin_conditions()) >= 6; load_plant_params(); load_nominal_params(); "
             "Protocol(); print('ok', hil.__file__)")
     # the wheel's directory first on the path, run from outside the checkout: the editable install is shadowed

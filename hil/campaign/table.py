@@ -321,7 +321,8 @@ def table_document(rows: Sequence[Mapping[str, Any]], data: CampaignData, **meta
     verdict = CampaignVerdict.of(rows)
     doc: dict[str, Any] = {"campaign": "paper", "format": TABLE_FORMAT}
     doc.update(meta)
-    doc["campaign_file"] = str(data.path)
+    doc["campaign_file"] = str(data.campaign_path or data.path)  # the file whose cells ran
+    doc["figures_file"] = str(data.path)  # the paper's figures, bands and rule
     doc["paper"] = {"source": data.paper_source, "claims": list(data.claims)}
     doc["verdict"] = verdict.as_dict()
     doc["passed"] = verdict.passed
