@@ -27,8 +27,8 @@ from pathlib import Path
 
 from hil.campaign import CampaignSettings, run_paper_campaign
 
-FIGURES = ("condition", "controller", "outcome", "max_force_error_N", "mean_force_error_N", "rms_force_error_N",
-           "max_reduction_pct", "mean_reduction_pct", "passed")
+FIGURES = ("condition", "controller", "outcome", "paper_max_force_error_N", "paper_mean_force_error_N",
+           "rms_force_error_N", "max_reduction_pct", "mean_reduction_pct", "passed")
 
 
 def _csv(text: str) -> tuple[str, ...]:
