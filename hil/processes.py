@@ -135,7 +135,8 @@ def dut_adapter_for(r: ResolvedRun) -> DutAdapter:
     if dut.external is not None:
         return make_adapter("external", dut.external)
     if dut.dut_lib is not None:
-        return make_adapter("sharedlib", dut.dut_lib, period_s=r.settings.period_s, dbc_path=DEFAULT_DBC)
+        return make_adapter("sharedlib", dut.dut_lib, fw_args=dut.dut_lib_args, period_s=r.settings.period_s,
+                            dbc_path=DEFAULT_DBC)
     argv = list(dut.dut_cmd) if dut.dut_cmd else reference_dut_argv(r)
     return make_adapter(dut.dut_adapter if dut.dut_cmd else "process", argv, period_s=r.settings.period_s,
                         dbc_path=DEFAULT_DBC)

@@ -45,6 +45,8 @@ class DutChoice:
     dut_lib: str | None = setting(None, "your firmware built as a shared library (fw_init/fw_step, "
                                   "docs/c_dut_kit.md), run in the shared-library host process", kind="path",
                                   scopes=H, metavar="LIB.so")
+    dut_lib_args: tuple = setting((), "the --dut-lib firmware's own arguments: fw_config.argv[1:] (on the command "
+                                  "line: everything after --)", kind="list", cli=False, scopes=H)
     dut_adapter: str = setting("process", "DUT adapter for --dut-cmd (process, or a plugin's name)", type=str,
                                scopes=H, metavar="NAME")
     dut_env: Mapping[str, Any] = setting({}, "extra environment variables for the DUT process", kind="json",
@@ -73,6 +75,15 @@ class DutChoice:
         if len(given) > 1:
             raise ConfigError(f"DUT choice: give one of controller, dut_cmd, external, dut_lib "
                               f"(got {', '.join(given)})")
+        if self.dut_lib_args and not self.dut_lib:
+            raise ConfigError(f"DUT choice: dut_lib_args ({' '.join(self.dut_lib_args)}) are the arguments of a "
+                              f"--dut-lib firmware, and no dut_lib is given")
+
+    def lib_text(self) -> str:
+        """``LIB.so -- ARG ...``: the shared-library firmware and its own arguments, as the command line gives them."""
+        import shlex
+
+        return shlex.join([self.dut_lib, "--", *self.dut_lib_args] if self.dut_lib_args else [self.dut_lib])
 
     def label(self) -> str:
         """Short name of the DUT for directory names and tables (``dut_name`` when given)."""
@@ -160,7 +171,7 @@ class RunRequest:
         if d.dut_cmd:
             return f"command: {shlex.join(d.dut_cmd)}"
         if d.dut_lib:
-            return f"shared library: {d.dut_lib}"
+            return f"shared library: {d.lib_text()}"
         if d.external:
             return f"external DUT: {d.external}"
         return f"reference controller: {d.controller or self.reference.controller}"

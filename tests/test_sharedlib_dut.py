@@ -229,3 +229,98 @@ def test_hil_run_takes_a_firmware_library_directly(kit, tmp_path):
     assert code == 0 and res["outcome"] == "pass", res["reason"]
     assert res["dut"]["adapter"] == "sharedlib" and res["dut"]["report"]["name"] == "c-pid"
     assert run_dir.name.startswith("table1-1-pid_firmware-")
+
+
+#: the example PID with a sign on its pump drive taken from its own arguments (``--sign 1`` or ``--sign -1``),
+#: writing the argv it got to RUN_DIR/dut/fw_argv.txt; any other argument is refused by fw_init
+SIGNED_PID_WRAPPER = r"""
+#undef fw_init
+#undef fw_step
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static double drive_sign = 1.0;
+
+int fw_init(const fw_config *cfg)
+{
+    if (cfg->run_dir) {
+        char path[4096];
+        snprintf(path, sizeof path, "%s/fw_argv.txt", cfg->run_dir);
+        FILE *f = fopen(path, "w");
+        if (!f) return 5;
+        for (int i = 0; i < cfg->argc; i++) fprintf(f, "%s\n", cfg->argv[i]);
+        fclose(f);
+    }
+    if (cfg->argv[cfg->argc] != NULL) return 6;
+    for (int i = 1; i < cfg->argc; i++) {
+        if (!strcmp(cfg->argv[i], "--sign") && i + 1 < cfg->argc) drive_sign = atof(cfg->argv[++i]);
+        else { fprintf(stderr, "signed_pid: unknown argument %s\n", cfg->argv[i]); return 2; }
+    }
+    return pid_fw_init(cfg);
+}
+
+int fw_step(const fw_inputs *in, fw_outputs *out)
+{
+    int rc = pid_fw_step(in, out);
+    out->drive_V *= drive_sign;
+    return rc;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def signed_pid(pytestconfig, tmp_path_factory):
+    """``libsigned_pid.so``: the example PID source renamed and wrapped by :data:`SIGNED_PID_WRAPPER`."""
+    from dut_adapters.c import EXAMPLE_PID
+
+    src = tmp_path_factory.mktemp("signed-pid") / "signed_pid.c"
+    src.write_text("#define fw_init pid_fw_init\n#define fw_step pid_fw_step\n" + Path(EXAMPLE_PID).read_text()
+                   + SIGNED_PID_WRAPPER)
+    return c_build(pytestconfig, firmware=[str(src)], name="signed_pid").shared_library
+
+
+def test_hil_run_and_rerun_hand_the_arguments_after_dashdash_to_the_dut_lib_firmware(signed_pid, tmp_path):
+    from hil.cli import main
+
+    lib = str(signed_pid.resolve())
+    out = tmp_path / "runs"
+    code = main(["run", "--condition", "table1-1", "--duration", "1.5", "--dut-lib", str(signed_pid),
+                 "--out", str(out), "-q", "--", "--sign", "1"])
+    (run_dir,) = out.iterdir()
+    res = json.loads((run_dir / "result.json").read_text())
+    assert code == 0 and res["outcome"] == "pass", res["reason"]
+    assert (run_dir / "dut" / "fw_argv.txt").read_text().splitlines() == [lib, "--sign", "1"]
+    assert json.loads((run_dir / "run_spec.json").read_text())["dut"]["dut_lib_args"] == ["--sign", "1"]
+    # hil rerun appends what follows its -- to the recorded library's arguments: the drive negated, caught
+    code = main(["rerun", str(run_dir), "--out", str(tmp_path / "rerun"), "-q", "--", "--sign", "-1"])
+    (again,) = (tmp_path / "rerun").iterdir()
+    res = json.loads((again / "result.json").read_text())
+    assert (again / "dut" / "fw_argv.txt").read_text().splitlines() == [lib, "--sign", "1", "--sign", "-1"]
+    assert code == 1 and res["outcome"] == "fail" and res["reason_code"] == "rig_trip", res["reason"]
+
+
+def test_dut_lib_arguments_need_a_library_and_one_the_firmware_refuses_ends_the_run_with_its_words(signed_pid,
+                                                                                                     tmp_path):
+    from hil.cli import main
+    from hil.spec import DutChoice
+
+    with pytest.raises(ConfigError, match="dut_lib_args .* no dut_lib"):
+        DutChoice(dut_lib_args=("--sign", "-1"))
+    assert DutChoice(dut_lib=str(signed_pid), dut_lib_args=("--sign", "-1")).lib_text() == \
+        f"{signed_pid} -- --sign -1"
+    out = tmp_path / "runs"
+    code = main(["run", "--condition", "table1-1", "--duration", "1.5", "--dut-lib", str(signed_pid),
+                 "--out", str(out), "-q", "--", "--gain", "2"])
+    (run_dir,) = out.iterdir()
+    res = json.loads((run_dir / "result.json").read_text())
+    assert code == 3 and res["outcome"] == "error" and res["reason_code"] == "dut_exited"
+    assert "signed_pid: unknown argument --gain" in res["reason"] and "fw_init returned 2" in res["reason"]
+
+
+def test_c_kit_page_documents_every_fw_config_field():
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "c_dut_kit.md").read_text()
+    section = doc.split("### What `fw_init` gets: `fw_config`", 1)[1].split("\n### ", 1)[0]
+    first_cells = [line.split("|")[1] for line in section.splitlines() if line.startswith("| `")]
+    documented = {name.strip(" `") for cell in first_cells for name in cell.split(",")}
+    assert documented == {name for name, _ in ABI_STRUCTS["fw_config"]._fields_}

@@ -81,7 +81,7 @@ def dut_text(spec: CellSpec) -> str:
     if d.dut_cmd:
         return shlex.join(d.dut_cmd)
     if d.dut_lib:
-        return f"library {d.dut_lib}"
+        return f"library {d.lib_text()}"
     if d.external:
         return f"external {d.external}"
     return f"reference {d.controller or spec.request.reference.controller}"

@@ -7,9 +7,10 @@ adding a module and a line here.  Exit statuses are the same for every subcomman
 (:data:`hil.verdict.EXIT_CODES_HELP`).
 
 ``--`` ends the harness's options: the rest of the line is passed to the firmware,
-appended to ``--dut-cmd`` (``hil run``, ``hil campaign``), to every external firmware of
-a campaign file (``hil campaign FILE``) or, on ``hil rerun``, to the new or the recorded
-firmware's command (:func:`split_firmware_args`; docs/dut.md).
+appended to ``--dut-cmd`` (``hil run``, ``hil campaign``), handed to a ``--dut-lib``
+firmware as its ``fw_config.argv[1:]`` (``hil run``, ``hil rerun``), to every external
+firmware of a campaign file (``hil campaign FILE``) or, on ``hil rerun``, to the new or
+the recorded firmware (:func:`split_firmware_args`; docs/dut.md, docs/c_dut_kit.md).
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ from hil.verdict import EXIT_CODES_HELP, EXIT_CONFIG, EXIT_ERROR, EXIT_INTERRUPT
 
 #: subcommands whose firmware takes the arguments after ``--``
 FIRMWARE_ARGS_COMMANDS = ("run", "campaign", "rerun")
-FIRMWARE_ARGS_HELP = ("-- ARG ...: everything after -- is passed to the firmware, appended to --dut-cmd "
-                      "(hil rerun: to the new or the recorded firmware's command)")
+FIRMWARE_ARGS_HELP = ("-- ARG ...: everything after -- is passed to the firmware, appended to --dut-cmd or "
+                      "given to a --dut-lib firmware as fw_config.argv[1:] (hil rerun: to the new or the "
+                      "recorded firmware)")
 
 #: subcommand name -> module (under hil.cli) and one line of help
 SUBCOMMANDS = {
@@ -89,11 +91,14 @@ def apply_firmware_args(args: argparse.Namespace, firmware_args: list[str] | Non
     if getattr(args, "dut_cmd", None):
         args.dut_cmd = [*args.dut_cmd, *firmware_args]
         args.firmware_args = None  # taken
+    elif getattr(args, "dut_lib", None):
+        args.dut_lib_args = list(firmware_args)  # DutChoice.dut_lib_args: the library's fw_config.argv[1:]
+        args.firmware_args = None  # taken
     elif args.command == "campaign" and getattr(args, "campaign", "paper") != "paper":
         return  # a campaign file appends them to each of its external firmware's commands itself
     elif args.command != "rerun":  # rerun appends them to the recorded firmware's command itself
         raise ConfigError(f"the arguments after -- ({' '.join(firmware_args) or 'none'}) are for your firmware: "
-                          f"name it with --dut-cmd, e.g. hil {args.command} ... --dut-cmd ./my_fw -- "
+                          f"name it with --dut-cmd or --dut-lib, e.g. hil {args.command} ... --dut-cmd ./my_fw -- "
                           f"{' '.join(firmware_args)}")
 
 

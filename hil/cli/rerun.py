@@ -42,11 +42,15 @@ def run(args: argparse.Namespace) -> int:
     if extra is not None:
         from hil_shared.errors import ConfigError
 
-        if new_dut or not req.dut.dut_cmd:
-            raise ConfigError(f"hil rerun: the arguments after -- ({' '.join(extra)}) are for a firmware command, "
-                              f"and the recorded run's DUT has none (it is "
-                              f"{req.dut.label() if not new_dut else 'the new DUT given'}); name it with --dut-cmd")
-        new_dut = {"dut_cmd": (*req.dut.dut_cmd, *extra)}
+        if new_dut or not (req.dut.dut_cmd or req.dut.dut_lib):
+            raise ConfigError(f"hil rerun: the arguments after -- ({' '.join(extra)}) are for a firmware command "
+                              f"or library, and the recorded run's DUT has none (it is "
+                              f"{req.dut.label() if not new_dut else 'the new DUT given'}); name it with --dut-cmd "
+                              f"or --dut-lib")
+        if req.dut.dut_cmd:
+            new_dut = {"dut_cmd": (*req.dut.dut_cmd, *extra)}
+        else:
+            new_dut = {"dut_lib": req.dut.dut_lib, "dut_lib_args": (*req.dut.dut_lib_args, *extra)}
     if new_dut:
         req = dataclasses.replace(req, dut=DutChoice(**new_dut))
         if new_dut.get("controller"):
