@@ -453,6 +453,53 @@ def test_c_runtime_hands_the_arguments_after_double_dash_to_the_firmware(pytestc
     assert failed.returncode == 2 and "fw_init returned 9" in failed.stderr
 
 
+#: the C E2E example of docs/c_dut_kit.md ("The E2E helpers in C") as a program: it prints the frame it made
+E2E_EXAMPLE = r"""
+#include <stdio.h>
+#include <string.h>
+#include "hil_dut.h"
+#include "hil_protocol.h"
+#include "pcds.h"
+
+int fw_init(const fw_config *c) { (void)c; return 0; }
+int fw_step(const fw_inputs *in, fw_outputs *out) { (void)in; (void)out; return 0; }
+
+int main(void)
+{
+    struct pcds_dut_command_t cmd;
+    pcds_dut_command_init(&cmd);
+    cmd.step_echo = 17;
+    cmd.drive_cmd = pcds_dut_command_drive_cmd_encode(2400.0);   /* mV */
+    cmd.valve1_cmd = pcds_dut_command_valve1_cmd_encode(-600.0);
+    cmd.counter = 21 % 16;                                       /* the rolling counter, 0..15 */
+    uint8_t data[PCDS_DUT_COMMAND_LENGTH];
+    pcds_dut_command_pack(data, &cmd, sizeof data);
+    data[0] = hil_e2e_crc(HIL_MESSAGES[HIL_MSG_DUT_COMMAND].data_id, data, sizeof data);
+    for (size_t i = 0; i < sizeof data; i++) printf("%02x", data[i]);
+    printf(" %02x\n", hil_crc8_sae_j1850((const uint8_t *)"123456789", 9));
+    return 0;
+}
+"""
+
+
+def test_the_kits_e2e_helpers_make_a_frame_the_harness_accepts(pytestconfig, tmp_path):
+    from hil_shared.protocol import crc8_sae_j1850, frame_crc
+
+    src = tmp_path / "e2e_example.c"
+    src.write_text(E2E_EXAMPLE)
+    kit = c_build(pytestconfig, firmware=[src], shared=False)
+    frame_hex, check_hex = subprocess.run([str(kit.executable)], capture_output=True, text=True, check=True,
+                                          timeout=60).stdout.split()
+    data = bytes.fromhex(frame_hex)
+    assert int(check_hex, 16) == 0x4B == crc8_sae_j1850(b"123456789")  # CRC-8/SAE-J1850's catalogued check value
+    assert data[0] == frame_crc(PROTO.data_id("DutCommand"), data)
+    decoded = PROTO.decode_raw(0x100, data)
+    assert decoded.status == "ok" and decoded.counter == 5
+    assert (decoded.signals["StepEcho"], decoded.signals["DriveCmd"], decoded.signals["Valve1Cmd"]) == (17, 2400, -600)
+    assert data == PROTO.encode("DutCommand", {"StepEcho": 17, "DriveCmd": 2400, "Valve1Cmd": -600, "Valve2Cmd": 0},
+                                21)
+
+
 @pytest.mark.skipif(not afcan_available() or not Path("/sys/class/net/vcan0").exists(),
                     reason="needs SocketCAN and vcan0 (modprobe vcan; ip link add dev vcan0 type vcan; "
                            "ip link set up vcan0); this kernel has no AF_CAN")
@@ -461,3 +508,11 @@ def test_c_pid_runs_on_socketcan_vcan0(kit, tmp_path):
                               "--dut-cmd", str(kit.executable))
     assert code == 0, result.get("reason")
     assert result["steps"]["done"] == 2000
+
+
+def test_the_kit_page_names_every_function_hil_dut_h_declares():
+    header = (KIT_DIR / "hil_dut.h").read_text()
+    declared = set(re.findall(r"^[A-Za-z_][\w ]*?[\s*](\w+)\(", header, re.M))
+    assert {"fw_init", "fw_step", "hil_dut_main", "hil_e2e_crc", "hil_bus_describe", "hil_udp_unpack"} <= declared
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "c_dut_kit.md").read_text()
+    assert sorted(n for n in declared if not re.search(rf"`[^`]*\b{n}\b[^`]*`", doc)) == []

@@ -52,3 +52,17 @@ def test_public_e2e_helpers_make_frames_the_codec_accepts():
 def test_the_python_can_example_dut_ships_in_the_package():
     spec = importlib.util.find_spec("dut_adapters.examples.python_can_dut")
     assert spec is not None and spec.origin.endswith("dut_adapters/examples/python_can_dut.py")
+
+
+def test_every_e2e_helper_docs_api_lists_is_a_public_name_of_hil_shared_protocol():
+    import re
+    from pathlib import Path
+
+    import hil_shared.protocol as protocol
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "api.md").read_text()
+    table = doc.split("## The E2E helpers", 1)[1].split("\n\n| name |", 1)[1].split("\n\n", 1)[0]
+    listed = re.findall(r"^\| `([A-Za-z_0-9]+)", table, re.M)
+    assert {"protect", "check", "counter_of", "frame_crc", "crc8_sae_j1850", "CounterMonitor", "Protocol"} <= set(listed)
+    assert sorted(set(listed) - set(protocol.__all__)) == []
+    assert all(hasattr(protocol, name) for name in protocol.__all__)
