@@ -19,25 +19,51 @@ DOCS = Path(__file__).resolve().parent.parent / "docs"
 BLOCK = re.compile(r"<!-- gen:(?P<name>[a-z0-9_-]+) -->(?P<text>.*?)<!-- /gen -->", re.S)
 
 
+#: the seed of the quoted reference figures (table1-1's own), and the seeds of their spread (each a 7 s lockstep run)
+SEED = 0
+SPREAD_SEEDS = (SEED, 1, 2)
+
+
 @lru_cache(maxsize=None)
-def _reference_pid(condition: str):
-    """The reference PID's force-error figures on ``condition`` (lockstep, in-process: the same bits)."""
+def _reference_pid(condition: str, seed: int):
+    """The reference PID's run summary on ``condition`` (lockstep, in-process: the same bits as two processes)."""
     from dut_adapters.reference.firmware import ReferenceFirmware
     from dut_adapters.reference.options import ReferenceOptions
     from hil.inprocess import run_inprocess
 
-    r = run_inprocess(condition, ReferenceFirmware(ReferenceOptions(controller="pid"), 1e-3), record=False)
-    return r.summary.force_error
+    r = run_inprocess(condition, ReferenceFirmware(ReferenceOptions(controller="pid"), 1e-3), record=False, seed=seed)
+    return r.summary
 
 
 def _pid_figures_2dp() -> str:
-    fe = _reference_pid("table1-1")
+    fe = _reference_pid("table1-1", SEED).force_error
     return f"{fe.max_N:.2f} / {fe.mean_N:.2f} / {fe.rms_N:.2f} N"
+
+
+def _pid_table1_1_summary() -> str:
+    s = _reference_pid("table1-1", SEED)
+    return (f"max {s.force_error.max_N:.0f} N, rms {s.force_error.rms_N:.0f} N, pressure_max "
+            f"{s.pressure_max_Pa / 1e6:.1f} MPa, low chamber {s.low_chamber_pressure_mean_Pa / 1e6:.2f} MPa "
+            f"(seed {s.seed})")
+
+
+def _pid_seed_spread() -> str:
+    maxima = [_reference_pid("table1-1", seed).force_error.max_N for seed in SPREAD_SEEDS]
+    return (f"pid table1-1, seeds {SPREAD_SEEDS[0]}-{SPREAD_SEEDS[-1]}: max {min(maxima):.1f}-{max(maxima):.1f} N")
+
+
+def _hil_out_help() -> str:
+    from hil.pytest_plugin import OUT_HELP
+
+    return OUT_HELP
 
 
 #: block name -> how its text is made
 GENERATORS = {
     "table1-1-pid-force-errors": _pid_figures_2dp,
+    "table1-1-pid-summary": _pid_table1_1_summary,
+    "table1-1-pid-seed-spread": _pid_seed_spread,
+    "hil-out-help": _hil_out_help,
 }
 
 

@@ -98,3 +98,26 @@ def test_view_of_a_missing_directory_is_a_config_error(tmp_path, capsys):
 def test_emulate_passes_its_arguments_to_the_emulator(tmp_path, capsys):
     assert main(["emulate", "--condition", "nope", "--run-dir", str(tmp_path)]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_export_help_names_only_the_options_export_takes(capsys, tmp_path):
+    with pytest.raises(SystemExit):
+        main(["export", "--help"])
+    text = capsys.readouterr().out
+    assert "--log-file" in text and "--log-file's suffix" in text and "--out" not in text
+    assert main(["export", str(tmp_path), "--out", str(tmp_path / "x.asc")]) == 2
+    assert "unrecognized arguments: --out" in capsys.readouterr().err
+
+
+def test_arguments_after_dashdash_go_to_the_dut_lib_firmware_and_are_refused_without_one(tmp_path, capsys):
+    lib = tmp_path / "libfw.so"
+    lib.write_bytes(b"")
+    args = build_parser().parse_args(["run", "--condition", "table1-1", "--dut-lib", str(lib)])
+    from hil.cli import apply_firmware_args
+
+    apply_firmware_args(args, ["--sign", "-1"])
+    req = request_from_args(args)
+    assert req.dut.dut_lib == str(lib) and req.dut.dut_lib_args == ("--sign", "-1") and req.dut.dut_cmd is None
+    assert req.describe_dut() == f"shared library: {lib} -- --sign -1"
+    assert main(["run", "--condition", "table1-1", "--controller", "pid", "--", "--sign", "-1"]) == 2
+    assert "name it with --dut-cmd or --dut-lib" in capsys.readouterr().err
