@@ -77,8 +77,10 @@ class RunSettings:
     bus: BusConfig = group(BusConfig, "the CAN bus", scopes=(H, E, D))
     limit: tuple = setting((), "acceptance limit, e.g. rms_force_error_N<=300 (repeatable; replaces the "
                            "condition's limit of that measurement)", kind="list", metavar="EXPR", scopes=(H,))
-    out: str = setting("runs", "output directory (a run's directory is made in it; a campaign writes its runs, "
-                       "table and report there)", kind="path", scopes=(H,), metavar="DIR")
+    out: str = setting("runs", "output directory (run, rerun, replay: the run's directory is made in it; "
+                       "campaign: its runs, table and report; diff: diff.md/.json/.png, overlay.rrd; trends: "
+                       "summary.md, trends.json, figures; report: index.html and figures)", kind="path", scopes=(H,),
+                       metavar="DIR")
     wall_timeout_s: float | None = setting(None, "bound on the whole run, start-up to collected result (default: "
                                            "derived from the duration)", unit="s", min=1.0, max=86_400.0,
                                            scopes=(H,))

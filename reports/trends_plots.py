@@ -24,7 +24,19 @@ from reports.run_plots import fitted_title, pyplot
 
 def trend_figure(condition: str, trends: Sequence[Any], metrics: Sequence[str], out_png: Path, *,
                  window: int, band_pct: float, band_abs: float) -> Path | None:
-    """Small multiples of one condition's series over sessions; None when nothing has a value."""
+    """Small multiples of one condition's series over sessions, as ``out_png``; None when nothing has a value."""
+    fig = draw_trends(condition, trends, metrics, window=window, band_pct=band_pct, band_abs=band_abs)
+    if fig is None:
+        return None
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=85)
+    pyplot().close(fig)
+    return out_png
+
+
+def draw_trends(condition: str, trends: Sequence[Any], metrics: Sequence[str], *, window: int, band_pct: float,
+                band_abs: float):
+    """The matplotlib figure :func:`trend_figure` saves (None when nothing has a value); the caller closes it."""
     series = [t for t in trends if t.series[1] == condition]
     metrics = [m for m in metrics if any(m in p.metrics for t in series for p in t.points)]
     if not series or not metrics:
@@ -78,7 +90,4 @@ def trend_figure(condition: str, trends: Sequence[Any], metrics: Sequence[str], 
     fitted = fitted_title(fig, title, 10)
     fig.suptitle(fitted, fontsize=10, x=0.01, ha="left")
     fig.tight_layout(rect=(0, 0, 1, 0.95 - 0.03 * fitted.count("\n")))
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=85)
-    plt.close(fig)
-    return out_png
+    return fig

@@ -121,3 +121,12 @@ def test_arguments_after_dashdash_go_to_the_dut_lib_firmware_and_are_refused_wit
     assert req.describe_dut() == f"shared library: {lib} -- --sign -1"
     assert main(["run", "--condition", "table1-1", "--controller", "pid", "--", "--sign", "-1"]) == 2
     assert "name it with --dut-cmd or --dut-lib" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command, says", [("diff", "diff.md"), ("trends", "summary.md"), ("report", "index.html")])
+def test_out_help_says_what_the_command_writes_there(command, says, capsys):
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    out_help = text.split("--out DIR ", 1)[1].split(" --", 1)[0]
+    assert f"{command}: " in out_help and says in out_help.split(f"{command}: ", 1)[1].split(";")[0]

@@ -123,3 +123,28 @@ def test_bad_history_paths_are_config_errors(tmp_path, capsys):
     with pytest.raises(ConfigError, match="not a history store"):
         History(junk)
     assert main(["trends", "--history", str(junk), "--out", str(tmp_path / "t")]) == 2
+
+
+def test_trend_figures_count_sessions_in_whole_numbers_and_keep_a_long_title_inside(tmp_path):
+    from reports.run_plots import fitted_title, pyplot
+    from reports.trends_plots import draw_trends
+
+    path = tmp_path / "history.sqlite"
+    rng = random.Random(7)
+    with History(path) as h:
+        for night in (1, 2):  # two sessions: matplotlib's own ticks would read 1.0, 1.2, ..., 2.0
+            _night(h, night, rng, regress=False)
+        trends = find_regressions(h.points(), TrendsSettings(min_history=1))
+    fig = draw_trends("table1-1", trends, ["max_force_error_N", "mean_force_error_N"], window=5, band_pct=10.0,
+                      band_abs=1.0)
+    fig.canvas.draw()
+    ax = fig.axes[-1]
+    lo, hi = ax.get_xlim()
+    assert [float(t) for t in ax.get_xticks() if lo <= t <= hi] == [1.0, 2.0]
+    long = "table1-1 / my_firmware: FAIL (rig_trip: " + "the rig's safety interlock tripped, " * 12 + ")"
+    fig.suptitle(fitted_title(fig, long, 10), fontsize=10, x=0.01, ha="left")
+    fig.canvas.draw()
+    box = fig._suptitle.get_window_extent(fig.canvas.get_renderer())
+    assert fitted_title(fig, long, 10).count("\n") >= 2
+    assert 0 <= box.x0 and box.x1 <= fig.bbox.width  # every line of the title is on the figure
+    pyplot().close(fig)
