@@ -22,10 +22,21 @@ Entities:
 ``/command/drive_V`` ...    drive and valve commands as applied, V
 ``/timing/lateness_us``     tick lateness, us (``/timing/overrun`` 0/1)
 ``/sensors/<name>``         sensor values as sent (mV, rpm)
-``/truth/<name>``           every other true plant value, SI units
+``/truth/<name>``           every other true plant value, SI units, as a
+                            min/max envelope (below)
 ``/events``                 text log of events; ``/can/anomalies`` text log of
                             frames whose status is not ``ok``
 ==========================  ===============================================
+
+Size: the signals a person reads sample by sample (force, pressures, positions,
+commands, sensors as sent, lateness) keep every step; the other plant states
+(``/truth/<name>``, ~50-90 series) keep, per bucket of :data:`ENVELOPE_STEPS`
+steps, only the samples where the series is lowest and highest (plus its first
+and last sample), each at its own step and time: a plot zoomed out to the whole
+run draws the same band, every peak is there with its exact value, and the file
+shrinks about three-fold.  Every event and every anomalous frame is kept.  The
+file says so in its recording properties (``/__properties/downsampling``);
+``envelope_steps=None`` writes every sample of every series.
 """
 
 from __future__ import annotations
@@ -46,9 +57,13 @@ from hil_shared.recording import Recording, read_recording
 from hil_shared.rundir import RunDir
 
 __all__ = ["make_rrd", "make_overlay_rrd", "log_recording", "blueprint", "view", "pick_truth_columns", "has_display",
-           "APPLICATION_ID"]
+           "envelope_rows", "send_downsampling", "APPLICATION_ID", "ENVELOPE_STEPS"]
 
 APPLICATION_ID = "pcds_hil"
+#: ``/truth/<name>`` series keep their lowest and highest sample of every bucket of this many steps
+#: (10 ms at 1 kHz: finer than a pixel of a whole 7 s run on a 1400-pixel wide plot)
+ENVELOPE_STEPS = 10
+
 #: the timeline every entity is on: the recording's one time base in seconds (simulated time in
 #: lockstep, the emulator's run clock in realtime), the MCAP log time of each message
 TIMELINE = "time"
@@ -116,9 +131,11 @@ def _step_of(rec: Recording, log_ns: np.ndarray, period: float) -> np.ndarray:
     return np.floor(np.asarray(log_ns) * 1e-9 / period).astype(np.int64)
 
 
-def make_rrd(run_dir: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
+def make_rrd(run_dir: str | os.PathLike, out: str | os.PathLike | None = None, *,
+             envelope_steps: int | None = ENVELOPE_STEPS) -> Path:
     """Write ``run_dir/recording.rrd`` (or ``out``) from ``run_dir/recording.mcap``; return its path.
 
+    ``envelope_steps``: the bucket of the ``/truth/<name>`` envelopes (None: every sample).
     Raises :class:`RecordingError` when the run directory has no readable
     recording.  A truncated recording is converted up to where it ends, and the
     truncation is logged to ``/events``.
@@ -136,14 +153,16 @@ def make_rrd(run_dir: str | os.PathLike, out: str | os.PathLike | None = None) -
     stream = rr.RecordingStream(application_id=APPLICATION_ID,
                                 recording_id=uuid.uuid5(uuid.NAMESPACE_URL, str(run_dir.resolve())))
     stream.save(tmp, default_blueprint=_blueprint(rec))
-    log_recording(stream, rec)
+    send_downsampling(stream, envelope_steps)
+    log_recording(stream, rec, envelope_steps=envelope_steps)
     stream.flush()
     stream.disconnect()
     os.replace(tmp, out)
     return out
 
 
-def make_overlay_rrd(runs: Sequence[tuple[str, str | os.PathLike]], out: str | os.PathLike) -> Path:
+def make_overlay_rrd(runs: Sequence[tuple[str, str | os.PathLike]], out: str | os.PathLike, *,
+                     envelope_steps: int | None = ENVELOPE_STEPS) -> Path:
     """One ``.rrd`` with several runs overlaid: run ``label`` under ``/label/...``, and a blueprint
     whose views put the same signal of every run in one plot (force, error, pressures, commands, x_L).
     """
@@ -162,8 +181,9 @@ def make_overlay_rrd(runs: Sequence[tuple[str, str | os.PathLike]], out: str | o
                                 recording_id=uuid.uuid5(uuid.NAMESPACE_URL, "overlay:" + "|".join(
                                     str(Path(d).resolve()) for _, d in runs)))
     stream.save(tmp, default_blueprint=_overlay_blueprint([name for name, _ in recs]))
+    send_downsampling(stream, envelope_steps)
     for name, rec in recs:
-        log_recording(stream, rec, prefix=f"{name}/", run_label=name)
+        log_recording(stream, rec, prefix=f"{name}/", run_label=name, envelope_steps=envelope_steps)
     stream.flush()
     stream.disconnect()
     os.replace(tmp, out)
@@ -199,10 +219,43 @@ def _overlay_blueprint(names: Sequence[str]):
     )
 
 
-def log_recording(stream, rec: Recording, prefix: str = "", run_label: str | None = None) -> None:
+def envelope_rows(steps: np.ndarray, values: np.ndarray, bucket_steps: int) -> np.ndarray:
+    """Indices of the rows a min/max envelope keeps: per bucket of ``bucket_steps`` steps the lowest and
+    the highest value (one row when they are equal; NaN counts as highest), plus the first and last row."""
+    n = len(values)
+    if n == 0:
+        return np.arange(0)
+    bucket = np.asarray(steps, dtype=np.int64) // bucket_steps
+    order = np.lexsort((np.asarray(values, dtype=np.float64), bucket))  # by bucket, then by value
+    cut = np.flatnonzero(np.diff(bucket[order])) + 1
+    lo, hi = order[np.r_[0, cut]], order[np.r_[cut - 1, n - 1]]
+    v = np.asarray(values)
+    hi = np.where(v[lo] == v[hi], lo, hi)  # a flat bucket: one row
+    return np.unique(np.r_[lo, hi, 0, n - 1])
+
+
+def send_downsampling(stream, envelope_steps: int | None) -> None:
+    """Record in the file's properties what was downsampled and how (``/__properties/downsampling``)."""
+    import rerun as rr
+
+    if envelope_steps is None:
+        stream.send_property("downsampling", rr.AnyValues(method="none: every sample of every series"))
+        return
+    stream.send_property("downsampling", rr.AnyValues(
+        method="min/max envelope: per bucket the lowest and highest sample, at their own step, plus the "
+               "first and last sample",
+        envelope_steps=envelope_steps, enveloped="truth/*, timing/overrun",
+        every_sample="force/*, pressure/*, position/*, command/*, sensors/*, timing/lateness_us, "
+                     "timing/command_latency_us, events, can/anomalies"))
+
+
+def log_recording(stream, rec: Recording, prefix: str = "", run_label: str | None = None,
+                  envelope_steps: int | None = None) -> None:
     """Log one recording's entities into ``stream``, under ``prefix`` (``"run_a/"``: entity paths per run).
 
     ``run_label`` labels the series (``"F [N] (run_a)"``) so two runs in one view tell apart.
+    ``envelope_steps``: send ``/truth/<name>`` and ``/timing/overrun`` as min/max envelopes over buckets of
+    this many steps (:func:`envelope_rows`); None (the live view) sends every sample.
     """
     import rerun as rr
 
@@ -210,11 +263,14 @@ def log_recording(stream, rec: Recording, prefix: str = "", run_label: str | Non
     suffix = f" ({run_label})" if run_label else ""
 
     def scalars(entity: str, steps: np.ndarray, log_ns: np.ndarray, values: np.ndarray,
-                label: str | None = None) -> None:
+                label: str | None = None, envelope: bool = False) -> None:
         if len(values) == 0:
             return
         if label is not None:
             stream.log(entity, rr.SeriesLines(names=label + suffix), static=True)
+        if envelope and envelope_steps is not None:
+            keep = envelope_rows(steps, values, envelope_steps)
+            steps, log_ns, values = np.asarray(steps)[keep], np.asarray(log_ns)[keep], np.asarray(values)[keep]
         stream.send_columns(
             entity,
             indexes=[rr.TimeColumn("step", sequence=np.asarray(steps, dtype=np.int64)),
@@ -256,14 +312,15 @@ def log_recording(stream, rec: Recording, prefix: str = "", run_label: str | Non
     if tk.n_rows:
         t_tick = tk["log_ns"]
         scalars(f"{prefix}timing/lateness_us", tk["step"], t_tick, tk["lateness_ns"] * 1e-3, "lateness [us]")
-        scalars(f"{prefix}timing/overrun", tk["step"], t_tick, tk["overrun"].astype(np.float64), "overrun")
+        scalars(f"{prefix}timing/overrun", tk["step"], t_tick, tk["overrun"].astype(np.float64), "overrun",
+                envelope=True)
     # sensors and the remaining truth columns
     for name in ("p1_mV", "p2_mV", "ptank_mV", "xL_mV", "motor_speed_rpm"):
         scalars(f"{prefix}sensors/{name}", se["step"], se["log_ns"], se[name], name)
     used = set(roles.values())
     for name in rec.truth_names:
         if name not in used:
-            scalars(f"{prefix}truth/{name}", tr["step"], tr["log_ns"], tr[name], name)
+            scalars(f"{prefix}truth/{name}", tr["step"], tr["log_ns"], tr[name], name, envelope=True)
 
     # events and anomalous frames as text logs
     texts, levels, times = [], [], []

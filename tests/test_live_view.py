@@ -45,7 +45,7 @@ def test_live_view_streams_every_entity_of_the_recorded_rrd_to_a_rerun_server(tm
     assert view.error is None and view.where == url
     assert view.rows == 1200  # every step reached the viewer
     streamed = _rows_per_entity(tmp_path / "streamed.rrd")
-    recorded = _rows_per_entity(make_rrd(res.run_dir))
+    recorded = _rows_per_entity(make_rrd(res.run_dir, envelope_steps=None))  # the live view sends every sample
     assert len(streamed) > 20, streamed
     assert streamed == recorded  # the live view showed every entity of the recorded .rrd, row for row
     for entity in ("/force/ref", "/force/actual", "/force/error", "/pressure/p1", "/command/drive_V"):
