@@ -66,6 +66,7 @@ def run(seconds: float, speed: float, out: Path, profile: str = "full") -> dict:
         names, index = recorded_truth(profile)
         truth = np.ascontiguousarray(truth[:, index - 1])  # truth rows start after t_s
         extra["truth_type"] = "float32"
+        extra["indexed"] = False  # plant_emulator.session: a lean recording has no MCAP indexes
     proto = default_protocol()
     ids = {m: proto.message(m).frame_id for m in ("PlantAnalog", "PlantMotion", "ForceSetpoint", "DutCommand",
                                                   "PlantStatus")}

@@ -66,9 +66,10 @@ class RunSettings:
     lockstep_spin_us: float = setting(100.0, "lockstep: poll the bus busily this long before blocking", unit="us",
                                       min=0.0, max=1e6, scopes=(E,))
     record: bool = setting(True, "write recording.mcap", type=bool, scopes=(H, E))
-    recording_profile: str = setting("full", "what recording.mcap keeps of the plant's truth: full (float64, "
-                                     "every flow and volume diagnostic) or lean (float32, no flow or volume "
-                                     "diagnostics: campaigns; hil rerun regenerates a lockstep run in full)",
+    recording_profile: str = setting("full", "what recording.mcap keeps: full (truth as float64 with every flow "
+                                     "and volume diagnostic, MCAP indexes) or lean (truth as float32 without "
+                                     "them, no MCAP indexes: campaigns; hil rerun regenerates a lockstep run "
+                                     "in full)",
                                      type=str, choices=RECORDING_PROFILES, scopes=(H, E))
     realtime_measures: bool = setting(True, "realtime: SCHED_FIFO, mlockall, CPU affinity, no gc for the loop",
                                       type=bool, scopes=(E,))

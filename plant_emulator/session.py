@@ -211,7 +211,8 @@ def run(prep: Prepared, stop_request=None) -> tuple[int, EmulatorSummary]:
             }, recorded_truth(s.recording_profile)[0],
                 batch_seconds=REALTIME_BATCH_S if s.mode == "realtime" else 0.05, frame_signals="dbc",
                 max_backlog=None if s.mode == "realtime" else 2000,
-                truth_type="float32" if s.recording_profile == "lean" else "float64")
+                truth_type="float32" if s.recording_profile == "lean" else "float64",
+                indexed=s.recording_profile != "lean")
             rec_info = {"path": rundir.RECORDING}
         endpoint = BusEndpoint(prep.bus, "plant")
         t0 = time.perf_counter_ns()

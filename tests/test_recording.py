@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from hil_shared.errors import HilError, RecordingError
-from hil_shared.recording import TOPICS, read_recording
+from hil_shared.recording import TOPICS, frame_batch, read_recording
 from plant_emulator.recording import RunRecorder
 
 HERE = Path(__file__).parent
@@ -277,6 +277,63 @@ def test_lockstep_backpressure_bounds_the_backlog(tmp_path):
     assert r.recorder_stats["max_queue_backlog"] <= limit + 8 + 16
 
 
+FORMAT2_FILE = Path(__file__).parent / "data" / "recording_format2_dbc.mcap"
+
+
+def test_frames_are_binary_batches_now_and_a_format_2_file_of_json_batches_reads_the_same(tmp_path):
+    """Format 3 writes /can/frames as binary column batches (frame_signals='dbc'); the same calls recorded by the
+    format-2 writer (JSON batches, tests/data/recording_format2_dbc.mcap) read back frame for frame alike."""
+    from mcap.reader import make_reader
+
+    from hil_shared.protocol.codec import default_protocol
+
+    proto = default_protocol()
+    path = tmp_path / "recording.mcap"
+    with RunRecorder(path, {"mode": "lockstep", "period_s": 1e-3}, ("force_N",), frame_signals="dbc") as rec:
+        for k in range(5):  # the calls that made the format-2 file
+            good = proto.encode("ForceSetpoint", {"ForceRef": 100.0 + k, "Step": k}, k)
+            rec.tick(k, k * 1_000_000, k * 1_000_000 + 50, 0, False)
+            rec.frame(k * 1_000_000 + 10, "tx", 0x112, False, 8, good, "ForceSetpoint", None, "ok")
+            rec.frame(k * 1_000_000 + 20, "rx", 0x112, False, 8, bytes([good[0] ^ 0xFF]) + good[1:],
+                      "ForceSetpoint", None, "bad_crc")
+            rec.frame(k * 1_000_000 + 30, "rx", 0x7AB, False, 2, bytes([1, k]), None, None, "unknown_id")
+            rec.truth(k, k * 1e-3, [10.0 * k])
+    encodings = {}
+    for p in (path, FORMAT2_FILE):
+        with open(p, "rb") as f:
+            summary = make_reader(f).get_summary()
+        (ch,) = [c for c in summary.channels.values() if c.topic == "/can/frames"]
+        encodings[p] = (ch.message_encoding, summary.schemas[ch.schema_id].name)
+    assert encodings == {path: ("ros1", "hil/CanFrames"), FORMAT2_FILE: ("json", "hil.CanFrames")}
+    new, old = read_recording(path), read_recording(FORMAT2_FILE)
+    assert old.metadata["schema_version"] == 2 and new.metadata["schema_version"] == 3
+    assert new.frames.n_rows == old.frames.n_rows == 15
+    for col in new.frames:
+        if col != "wall_ns":
+            assert new.frames[col].tolist() == old.frames[col].tolist(), col
+    fr = new.frames
+    assert sorted(fr["status"].tolist()) == ["bad_crc"] * 5 + ["ok"] * 5 + ["unknown_id"] * 5
+    unknown = fr["status"] == "unknown_id"
+    assert set(fr["name"][unknown].tolist()) == {None} and set(fr["name"][~unknown].tolist()) == {"ForceSetpoint"}
+    assert sorted(fr["data"][unknown].tolist()) == [bytes([1, k]) for k in range(5)]
+    assert sorted(s["ForceRef"] for s in fr["signals"][fr["status"] == "ok"]) == pytest.approx([100, 101, 102, 103, 104])
+
+
+def test_a_damaged_frame_batch_is_a_recording_error():
+    good = frame_batch.encode({"t_ns": [1, 2], "wall_ns": [3, 4], "step": [0, 0], "direction": ["tx", "rx"],
+                               "arbitration_id": [0x112, 0x7AB], "is_extended": [False, True], "dlc": [8, 2],
+                               "data_hex": ["00" * 8, "0102"], "name": ["ForceSetpoint", None],
+                               "status": ["ok", "unknown_id"]})
+    back = frame_batch.decode(good)
+    assert back["name"] == ["ForceSetpoint", None] and back["data_hex"] == ["00" * 8, "0102"]
+    assert back["is_extended"] == [False, True] and back["arbitration_id"] == [0x112, 0x7AB]
+    with pytest.raises(ValueError, match="past the end"):
+        frame_batch.decode(good[:-30])
+    with pytest.raises(ValueError, match="one entry per frame"):  # a column one entry short
+        frame_batch.decode(good[:4].replace(b"\x02", b"\x01", 1) + good[4:12] + good[12:])
+    with pytest.raises(ValueError, match="after the last field"):
+        frame_batch.decode(good + b"\0")
+
 def test_frame_signals_from_the_dbc_are_decoded_by_the_writer(tmp_path):
     """frame_signals='dbc': the caller's signals are ignored; the writer decodes the raw bytes (ok frames only)."""
     from hil_shared.protocol.codec import default_protocol
@@ -345,8 +402,8 @@ def test_lockstep_run_every_topic_on_simulated_time(lockstep_run):
         if topic in PER_STEP:
             step = int.from_bytes(data[:4], "little")
             assert log == step * PERIOD_NS, (topic, step, log)
-        elif topic == "/can/frames":
-            batch = json.loads(data)
+        elif topic == "/can/frames":  # the emulator's writer decodes the frames itself: binary batches
+            batch = frame_batch.decode(data)
             assert log == batch["t_ns"][0] and pub == batch["t_ns"][-1]
             for t, step, wall in zip(batch["t_ns"], batch["step"], batch["wall_ns"]):
                 if step >= 0:
@@ -527,7 +584,8 @@ def test_shipped_foxglove_layout_parses_and_plots_only_fields_of_a_real_recordin
     fields = {}
     for ch in summary.channels.values():
         schema = summary.schemas[ch.schema_id]
-        fields[ch.topic] = set(parse_ros1_schema(schema.data.decode()).names) if schema.encoding == "ros1msg" else None
+        fixed = schema.encoding == "ros1msg" and schema.name != frame_batch.SCHEMA_NAME
+        fields[ch.topic] = set(parse_ros1_schema(schema.data.decode()).names) if fixed else None
     counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
     for path in foxglove.plotted_paths():
         topic, field = path.split(".")

@@ -68,3 +68,35 @@ def test_a_lean_lockstep_run_is_regenerated_bit_for_bit_by_hil_rerun(tmp_path, c
     assert got == again and got["max_force_error_N"] > 0
     # and the lean file is the smaller one
     assert RunDir(lean.run_dir).recording.stat().st_size < 0.7 * RunDir(full_dir).recording.stat().st_size
+
+
+def _indexes_and_messages(path):
+    """(chunk indexes, message index records, chunks, messages) of a file, as plain ``mcap`` reads it."""
+    from mcap.reader import make_reader
+    from mcap.records import Chunk, MessageIndex
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        records = list(StreamReader(f, emit_chunks=True).records)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        messages = sum(1 for _ in reader.iter_messages())  # without a chunk index: read front to back
+    assert messages == sum(summary.statistics.channel_message_counts.values()) > 0
+    return (len(summary.chunk_indexes), sum(isinstance(r, MessageIndex) for r in records),
+            sum(isinstance(r, Chunk) for r in records), messages)
+
+
+def test_a_lean_recording_has_no_mcap_indexes_and_every_reader_still_gets_every_message(tmp_path):
+    runs = {p: hil.run("table1-1", dut="pid", duration_s=0.5, out=str(tmp_path / p), recording_profile=p, **PATIENT)
+            for p in ("lean", "full")}
+    lean, full = (_indexes_and_messages(RunDir(runs[p].run_dir).recording) for p in ("lean", "full"))
+    assert lean[:2] == (0, 0) and lean[2] > 0  # chunks, but no chunk index and no message index
+    assert full[0] == full[2] > 0 and full[1] > 0
+    assert lean[3] > 10 * 500  # ten per-step topics and the frames
+    a, b = (read_recording(RunDir(runs[p].run_dir).recording) for p in ("lean", "full"))
+    assert a.metadata["mcap_indexed"] is False and b.metadata["mcap_indexed"] is True
+    assert not a.truncated and a.truth.n_rows == b.truth.n_rows == 500
+    for rec in (a, b):
+        assert int(((rec.frames["name"] == "PlantAnalog") & (rec.frames["direction"] == "tx")).sum()) == 500
+    assert a.decoded.keys() == b.decoded.keys() and a.decoded["DutCommand"].n_rows > 0

@@ -16,6 +16,12 @@ of a cut-off file knows every channel), Metadata, then zstd chunks, each
 followed by its Message Index records and flushed to the operating system;
 ``finish`` adds DataEnd (with the data-section CRC), the summary section and the
 footer.  Chunk CRCs are always written.
+
+``indexed=False`` leaves out the Message Index records and the Chunk Index of the
+summary (the MCAP specification makes both optional): 16 bytes a message that are
+never compressed, a quarter of a lean lockstep recording.  Readers then read the
+file front to back (this project's reader always does; ``mcap``'s seeking reader
+and Foxglove fall back to that when a file has no chunk index).
 """
 
 from __future__ import annotations
@@ -40,11 +46,12 @@ _INDEX_ENTRY = np.dtype([("log", "<u8"), ("off", "<u8")])
 class McapFile:
     """Write one MCAP file: ``start``, schemas/channels, messages, ``flush_chunk`` now and then, ``finish``."""
 
-    def __init__(self, stream, *, compression: str = "zstd", level: int = 3) -> None:
+    def __init__(self, stream, *, compression: str = "zstd", level: int = 3, indexed: bool = True) -> None:
         if compression not in ("zstd", "lz4", ""):
             raise ValueError(f"McapFile: compression {compression!r} must be 'zstd', 'lz4' or ''")
         self.stream = stream
         self.compression = compression
+        self.indexed = indexed
         if compression == "zstd":
             import zstandard
 
@@ -61,6 +68,7 @@ class McapFile:
         self._meta_index: list[MetadataIndex] = []
         self._attach_index: list[AttachmentIndex] = []
         self._chunk_index: list[ChunkIndex] = []
+        self.chunk_count = 0
         self._seq: dict[int, int] = defaultdict(int)
         self.channel_counts: dict[int, int] = defaultdict(int)
         self.message_count = 0
@@ -188,7 +196,7 @@ class McapFile:
             offsets = {}
             pieces = []
             pos = index_start
-            for channel_id, parts in self._index.items():
+            for channel_id, parts in (self._index.items() if self.indexed else ()):
                 entries = parts[0] if len(parts) == 1 else np.concatenate(parts)
                 entries = entries[np.argsort(entries["log"], kind="stable")]
                 body = entries.tobytes()
@@ -198,11 +206,13 @@ class McapFile:
                 pieces.append(body)
                 pos += len(head) + len(body)
             self._write(b"".join(pieces))
-            self._chunk_index.append(ChunkIndex(
-                message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
-                chunk_start_offset=start, chunk_length=len(raw), message_index_offsets=offsets,
-                message_index_length=pos - index_start, compression=self.compression,
-                compressed_size=len(packed), uncompressed_size=len(data)))
+            if self.indexed:
+                self._chunk_index.append(ChunkIndex(
+                    message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
+                    chunk_start_offset=start, chunk_length=len(raw), message_index_offsets=offsets,
+                    message_index_length=pos - index_start, compression=self.compression,
+                    compressed_size=len(packed), uncompressed_size=len(data)))
+            self.chunk_count += 1
             self._reset_chunk()
         self.stream.flush()
 
@@ -226,7 +236,7 @@ class McapFile:
         group(Opcode.CHANNEL, self._channels)
         group(Opcode.STATISTICS, [Statistics(
             message_count=self.message_count, schema_count=len(self._schemas), channel_count=len(self._channels),
-            attachment_count=len(self._attach_index), metadata_count=len(self._meta_index), chunk_count=len(self._chunk_index),
+            attachment_count=len(self._attach_index), metadata_count=len(self._meta_index), chunk_count=self.chunk_count,
             message_start_time=self._start_ns or 0, message_end_time=self._end_ns,
             channel_message_counts=dict(self.channel_counts))])
         group(Opcode.CHUNK_INDEX, self._chunk_index)

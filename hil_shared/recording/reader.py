@@ -3,8 +3,9 @@
 Reads with MCAP's non-seeking stream reader (chunk CRCs checked) and stops
 cleanly at the first damaged or missing record, so a recording cut short by a
 crash reads up to its last complete chunk.  Per-step topics (ROS 1 fixed
-layouts, format 2) are decoded for a whole channel at once with the dtype parsed
-from the schema stored in the file; format 1 files (JSON column batches) read too.
+layouts, formats 2 and 3) are decoded for a whole channel at once with the dtype parsed
+from the schema stored in the file; format 1 files (JSON column batches) read too, and
+``/can/frames`` in JSON batches (formats 1, 2) or binary ones (format 3).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Iterator
 import numpy as np
 
 from hil_shared.errors import RecordingError
+from hil_shared.recording import frame_batch
 from hil_shared.recording.mcap_file import MAGIC
 from hil_shared.recording.topics import (DBC_ATTACHMENT, METADATA_RECORD_NAME, STEP_NAMES, TOPIC_COMMAND, TOPIC_EVENTS, TOPIC_FRAMES,
                                   TOPIC_METADATA, TOPIC_SENSORS, TOPIC_SETPOINT, TOPIC_SUMMARY, TOPIC_TICK,
@@ -199,8 +201,27 @@ def _frame_signals(fb: list[dict], dbc: bytes | None) -> np.ndarray:
     return out
 
 
+def _channel_dtype(encoding: str, schema) -> np.dtype | None:
+    """The fixed layout of a ros1 channel (None: JSON, or the frame batches of format 3)."""
+    if encoding != "ros1" or schema is None or schema.name == frame_batch.SCHEMA_NAME:
+        return None
+    return parse_ros1_schema(schema.data.decode())
+
+
+def _frame_batches(ch: _Channel | None) -> list[dict]:
+    """The column batches of ``/can/frames``: JSON (formats 1, 2; given signals) or binary (format 3)."""
+    if ch is None:
+        return []
+    if ch.encoding != "ros1":
+        return [json.loads(d) for d in ch.data]
+    try:
+        return [frame_batch.decode(d) for d in ch.data]
+    except ValueError as err:  # UnicodeDecodeError too
+        raise RecordingError(f"read_recording: a message on {ch.topic} is not a frame batch ({err})") from err
+
+
 def _frame_table(ch: _Channel | None, dbc: bytes | None) -> Table:
-    fb = [json.loads(d) for d in ch.data] if ch is not None else []
+    fb = _frame_batches(ch)
     t_ns = _int_array(_concat(fb, "t_ns"))
     return Table({
         "t_ns": t_ns,
@@ -265,13 +286,11 @@ def read_recording(path: str | os.PathLike) -> Recording:
                     if rec.id in by_id:
                         continue
                     schema = schemas.get(rec.schema_id)
-                    dtype = None
-                    if rec.message_encoding == "ros1" and schema is not None:
-                        try:
-                            dtype = parse_ros1_schema(schema.data.decode())
-                        except (ValueError, UnicodeDecodeError) as err:
-                            raise RecordingError(f"read_recording: {str(p)!r}: topic {rec.topic}: "
-                                                 f"schema not understood ({err})") from err
+                    try:
+                        dtype = _channel_dtype(rec.message_encoding, schema)
+                    except (ValueError, UnicodeDecodeError) as err:
+                        raise RecordingError(f"read_recording: {str(p)!r}: topic {rec.topic}: "
+                                             f"schema not understood ({err})") from err
                     by_id[rec.id] = _Channel(rec.topic, rec.message_encoding, dtype)
                     chan_meta[rec.topic] = dict(rec.metadata)
                 elif isinstance(rec, Metadata) and rec.name == METADATA_RECORD_NAME:
@@ -405,8 +424,7 @@ class RecordingTail:
                         self.schemas[rec.id] = rec
                     elif isinstance(rec, Channel) and rec.id not in self.by_id:
                         schema = self.schemas.get(rec.schema_id)
-                        dtype = (parse_ros1_schema(schema.data.decode())
-                                 if rec.message_encoding == "ros1" and schema is not None else None)
+                        dtype = _channel_dtype(rec.message_encoding, schema)
                         self.by_id[rec.id] = _Channel(rec.topic, rec.message_encoding, dtype)
                         if rec.topic == TOPIC_TRUTH and "truth_names" in rec.metadata:
                             self.truth_names = tuple(json.loads(rec.metadata["truth_names"]))

@@ -12,8 +12,12 @@ Two kinds of topics:
   encoding ``ros1msg``: little-endian fields packed in order, no padding).  The
   layout is a numpy structured dtype here; the schema text stored in the file
   is generated from the same field list, with a unit line for every field.
-* **JSON topics** (``/run/metadata``, ``/run/summary``, ``/events``, and
-  ``/can/frames`` in batches of columns), encoding ``json`` with a JSON Schema.
+* **JSON topics** (``/run/metadata``, ``/run/summary``, ``/events``), encoding
+  ``json`` with a JSON Schema.
+* ``/can/frames``: the raw frames in batches of columns, binary ROS 1 arrays
+  (:mod:`hil_shared.recording.frame_batch`, format 3) when the writer decodes the
+  frames with the DBC, JSON columns when the caller gives the signals (and in
+  every file of formats 1 and 2).
 
 Every message's MCAP ``log_time`` is on one time base (:mod:`plant_emulator.recording.timebase`).
 """
@@ -28,8 +32,9 @@ from typing import Any
 
 import numpy as np
 
-#: version of the recording layout; readers accept 1 (JSON column batches) and 2
-SCHEMA_VERSION = 2
+#: version of the recording layout; readers accept 1 (JSON column batches), 2 (fixed-layout per-step
+#: topics) and 3 (``/can/frames`` as binary column batches)
+SCHEMA_VERSION = 3
 
 TOPIC_METADATA = "/run/metadata"
 TOPIC_SUMMARY = "/run/summary"

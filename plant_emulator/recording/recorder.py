@@ -88,6 +88,10 @@ class RunRecorder:
     truth_type
         ``"float64"`` or ``"float32"``: how ``/plant/truth`` stores its values (the caller
         still hands float64; the writer rounds).
+    indexed
+        Whether the file gets MCAP's Message Index and Chunk Index records (16 bytes a
+        message, never compressed; :class:`hil_shared.recording.mcap_file.McapFile`).
+        Without them readers read the file front to back, as this project's always does.
     writer_nice
         Nice value of the writer during the run (default 0 in lockstep, 19 in
         realtime).  When :meth:`close` starts, the writer goes back to the
@@ -114,6 +118,7 @@ class RunRecorder:
         close_timeout_s: float = DEFAULT_CLOSE_TIMEOUT_S,
         writer_nice: int | None = None,
         truth_type: str = "float64",
+        indexed: bool = True,
     ) -> None:
         if not (0 < chunk_seconds <= 1.0):
             raise RecordingError(f"RunRecorder: chunk_seconds={chunk_seconds!r} must be in (0, 1] s")
@@ -168,6 +173,7 @@ class RunRecorder:
         meta.setdefault("schema_version", SCHEMA_VERSION)
         meta["truth_names"] = list(self.truth_names)
         meta["truth_type"] = truth_type
+        meta["mcap_indexed"] = bool(indexed)
         meta["time_base"] = self.time_base
         meta["period_s"] = self.period_s
         meta["chunk_seconds"] = self.chunk_seconds
@@ -196,7 +202,8 @@ class RunRecorder:
         self._write_record({"kind": "init", "path": str(self.path), "truth_names": self.truth_names,
                             "time_base": self.time_base, "period_s": self.period_s,
                             "chunk_seconds": self.chunk_seconds, "batch_seconds": self.batch_seconds,
-                            "metadata_json": meta_json, "frame_signals": frame_signals, "truth_type": truth_type})
+                            "metadata_json": meta_json, "frame_signals": frame_signals, "truth_type": truth_type,
+                            "indexed": bool(indexed)})
         self._next_send_ns = time.perf_counter_ns() + SEND_WALL_NS
 
     # -- context manager ------------------------------------------------------

@@ -11,7 +11,8 @@ plant_emulator.recording.writer import main; main()" SPOOL NICE``.  Per shipped 
 3. places the block's frames and events on the time base (in lockstep each frame
    at its step's time plus its message's fixed offset,
    :class:`~plant_emulator.recording.timebase.FrameSlots`), writes the raw frames
-   in JSON column batches of at most ``batch_seconds``, every intact frame once
+   in column batches of at most ``batch_seconds`` (binary, :mod:`hil_shared.recording.frame_batch`, when
+   the writer decodes the frames itself; JSON when the caller gives their signals), every intact frame once
    more, decoded with the DBC, on its message's own channel (``/can/DutCommand``,
    ..., :mod:`hil_shared.recording.dbc_topics`), and events one message each;
 4. closes the chunk (zstd) and flushes the file when ``chunk_seconds`` of data or
@@ -40,6 +41,7 @@ import time
 import numpy as np
 
 from hil_shared import rundir
+from hil_shared.recording import frame_batch
 from hil_shared.recording.mcap_file import McapFile
 from plant_emulator.recording.recorder import FRAME_INTS, TICK_INTS
 from plant_emulator.recording.spool import read_records
@@ -67,7 +69,7 @@ class RecordingWriter:
         # the reader decodes the raw bytes with it (cheaper here, and the file stays self-contained)
         self.given_signals = init["frame_signals"] == "given"
         self.file = _DigestingFile(os.fdopen(rundir.create_new(self.path), "wb"))
-        self.mcap = McapFile(self.file)
+        self.mcap = McapFile(self.file, indexed=init.get("indexed", True))
         self.mcap.start(profile="", library=f"pcds-hil recording v{SCHEMA_VERSION}")
         self.truth_type = init.get("truth_type", "float64")
         self.layouts = step_layouts(self.truth_names, self.truth_type)
@@ -79,6 +81,9 @@ class RecordingWriter:
             if topic in self.layouts:
                 lay = self.layouts[topic]
                 sid = self.mcap.register_schema(lay.schema_name, "ros1msg", lay.schema_text().encode())
+                encoding = "ros1"
+            elif topic == TOPIC_FRAMES and not self.given_signals:  # binary column batches (format 3)
+                sid = self.mcap.register_schema(frame_batch.SCHEMA_NAME, "ros1msg", frame_batch.schema_text().encode())
                 encoding = "ros1"
             else:
                 name, schema = json_topics[topic]
@@ -237,7 +242,8 @@ class RecordingWriter:
         for i in range(last):
             a, b = bounds[i], bounds[i + 1]
             msg = {k: v[a:b] for k, v in f.items()}
-            self.mcap.add_message(self.channels[TOPIC_FRAMES], int(t[a]), int(t[b - 1]), dumps(msg))
+            data = dumps(msg) if self.given_signals else frame_batch.encode(msg)
+            self.mcap.add_message(self.channels[TOPIC_FRAMES], int(t[a]), int(t[b - 1]), data)
             self.last_ns = max(self.last_ns, int(t[b - 1]))
         cut = bounds[last]
         if cut:
