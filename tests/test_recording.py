@@ -485,6 +485,33 @@ def test_independent_ros1_decoder_reads_the_per_step_topics(tmp_path):
     assert cmd[0].answered_step == -1 and cmd[5].answered_step == 4 and cmd[5].latency_us == 205.0
 
 
+def test_independent_ros1_decoder_reads_the_binary_frame_batches(tmp_path):
+    """The same decoder reads /can/frames of format 3 from its ros1msg schema: the columns our reader returns."""
+    mcap_ros1 = pytest.importorskip("mcap_ros1.decoder", reason="pip install mcap-ros1-support to run this")
+    from mcap.reader import make_reader
+
+    from hil_shared.protocol.codec import default_protocol
+
+    proto = default_protocol()
+    path = tmp_path / "recording.mcap"
+    with RunRecorder(path, {"mode": "lockstep", "period_s": 1e-3}, ("force_N",), frame_signals="dbc") as rec:
+        for k in range(20):
+            rec.tick(k, k * 1_000_000, k * 1_000_000 + 5, 0, False)
+            rec.frame(k * 1_000_000 + 10, "tx", 0x112, False, 8,
+                      proto.encode("ForceSetpoint", {"ForceRef": float(k), "Step": k}, k), "ForceSetpoint", None, "ok")
+            rec.frame(k * 1_000_000 + 20, "rx", 0x7AB, False, 3, bytes([k, 1, 2]), None, None, "unknown_id")
+            rec.truth(k, k * 1e-3, [float(k)])
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[mcap_ros1.DecoderFactory()])
+        batches = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/can/frames"])]
+    fr = read_recording(path).frames
+    assert sum(len(b.t_ns) for b in batches) == fr.n_rows == 40
+    assert [t for b in batches for t in b.t_ns] == fr["t_ns"].tolist()
+    assert [int(i) for b in batches for i in b.arbitration_id] == fr["arbitration_id"].tolist()
+    assert [b.strings[i] for b in batches for i in b.status] == fr["status"].tolist()
+    data = b"".join(bytes(b.data) for b in batches)
+    assert data == b"".join(fr["data"].tolist())
+
 def test_close_is_bounded_when_the_writer_gets_no_cpu(tmp_path):
     """A writer that cannot run (SIGSTOP: what a starved writer looks like) makes close() give up at its bound,
     report it, and leave the writer to finish the file on its own: nothing is lost."""

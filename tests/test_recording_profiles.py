@@ -88,15 +88,15 @@ def _indexes_and_messages(path):
 
 
 def test_a_lean_recording_has_no_mcap_indexes_and_every_reader_still_gets_every_message(tmp_path):
-    runs = {p: hil.run("table1-1", dut="pid", duration_s=0.5, out=str(tmp_path / p), recording_profile=p, **PATIENT)
+    runs = {p: hil.run("table1-1", dut="pid", duration_s=1.2, out=str(tmp_path / p), recording_profile=p, **PATIENT)
             for p in ("lean", "full")}
     lean, full = (_indexes_and_messages(RunDir(runs[p].run_dir).recording) for p in ("lean", "full"))
     assert lean[:2] == (0, 0) and lean[2] > 0  # chunks, but no chunk index and no message index
     assert full[0] == full[2] > 0 and full[1] > 0
-    assert lean[3] > 10 * 500  # ten per-step topics and the frames
+    assert lean[3] > 10 * 1200  # ten per-step topics and the frames
     a, b = (read_recording(RunDir(runs[p].run_dir).recording) for p in ("lean", "full"))
     assert a.metadata["mcap_indexed"] is False and b.metadata["mcap_indexed"] is True
-    assert not a.truncated and a.truth.n_rows == b.truth.n_rows == 500
+    assert not a.truncated and a.truth.n_rows == b.truth.n_rows == 1200
     for rec in (a, b):
-        assert int(((rec.frames["name"] == "PlantAnalog") & (rec.frames["direction"] == "tx")).sum()) == 500
+        assert int(((rec.frames["name"] == "PlantAnalog") & (rec.frames["direction"] == "tx")).sum()) == 1200
     assert a.decoded.keys() == b.decoded.keys() and a.decoded["DutCommand"].n_rows > 0
