@@ -77,10 +77,10 @@ class ReplayFirmware(Firmware):
     """The recorded DUT's answer to each step, open loop (zeros for a step with no recorded answer)."""
 
     def __init__(self, source: str) -> None:
-        from hil_shared.recording.canlog import dut_commands
+        from hil_shared.recording.canlog import replay_commands
 
         self.source = source
-        self.table = dut_commands(source)
+        self.table = replay_commands(source)
         self.name = "double:replay"
         self.missing = 0
 

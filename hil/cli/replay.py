@@ -32,12 +32,14 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def request_for(args: argparse.Namespace):
     from hil.spec import DutChoice, RunRequest
-    from hil_shared.recording.canlog import LOG_SUFFIXES
+    from hil_shared.recording.canlog import LOG_SUFFIXES, replay_commands
     from hil_shared.run_settings import RunSettings
 
     src = Path(args.source)
     replay_argv = (sys.executable, "-m", "dut_adapters.launch.doubles", "--replay", str(src.resolve()))
     given = settings.values_from_args(RunSettings, args)
+    if src.is_dir() or src.suffix in LOG_SUFFIXES:
+        replay_commands(src)  # a source that cannot be replayed is refused before anything starts
     if src.is_dir():
         req = RunRequest.of_run(src)
         s = req.settings.replace(**{k: v for k, v in given.items() if k != "bus"})

@@ -213,6 +213,32 @@ def dut_commands(source: str | os.PathLike) -> dict[int, tuple[float, float, flo
                       f"({', '.join(LOG_SUFFIXES)})")
 
 
+def replay_commands(source: str | os.PathLike) -> dict[int, tuple[float, float, float]]:
+    """The command table a replay answers with; ConfigError, naming why, for a source that cannot be replayed.
+
+    Refused: a recording that is missing, unreadable or truncated (the writer did not
+    finish it: a replay would answer the lost steps with zeros), and a source with no
+    recorded DUT command at all (a replay of it would only send zeros and judge them).
+    """
+    p = Path(source)
+    where = RunDir(p).recording if p.is_dir() else p
+    try:
+        if p.is_dir() or p.suffix == ".mcap":
+            rec = read_recording(where)
+            if rec.truncated:
+                raise ConfigError(f"cannot replay {p}: {where.name} is truncated ({rec.truncation}); a replay would "
+                                  f"answer the steps it lost with zeros")
+            table = dut_commands_from_recording(rec)
+        else:
+            table = dut_commands(p)
+    except RecordingError as err:
+        raise ConfigError(f"cannot replay {p}: {err}") from None
+    if not table:
+        raise ConfigError(f"cannot replay {p}: {where.name} holds no DUT command answering a step (did the DUT "
+                          f"never get ready?); a replay would only send zeros")
+    return table
+
+
 def commands_array(table: dict[int, tuple[float, float, float]], n_steps: int) -> np.ndarray:
     """``(n_steps, 3)`` volts, zeros where a step has no recorded answer."""
     arr = np.zeros((n_steps, 3))
