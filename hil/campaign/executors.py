@@ -281,44 +281,103 @@ def run_cell_on_worker(cell: "CellSpec", runner: Runner, token_path: str, token:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def unpack_run(cell_run: "CellRun", archive: bytes, root: Path) -> "CellRun":
-    """Unpack a run directory sent back by a worker under ``root``; point the cell (and its result.json) at it."""
+#: the most a run directory sent back by a worker may hold, its files together (a gzip archive of zeros expands
+#: a thousandfold: the sizes the members declare are checked before a byte is written)
+MAX_RUN_ARCHIVE_BYTES = 1 << 30
+#: the most members (files and directories) such an archive may have
+MAX_RUN_ARCHIVE_MEMBERS = 10_000
+
+
+def _refuse(why: str) -> HilError:
+    return HilError(f"worker archive: {why}; nothing was unpacked")
+
+
+def _checked_members(tar: tarfile.TarFile, max_bytes: int) -> tuple[str, list[tarfile.TarInfo]]:
+    """``(run directory name, members)`` of a worker's archive, each member checked as it is read.
+
+    One directory at the top and everything under it; only directories and plain files
+    (no links, devices, sparse files, absolute names or ``..``); every file at most
+    ``max_bytes`` (a JSON document at most the bounded reader's
+    :data:`~hil_shared.rundir.MAX_DOCUMENT_BYTES`), all of them together at most
+    ``max_bytes``.  The first member that breaks a rule stops the reading, so a bomb is
+    never expanded past its first oversized header.
+    """
+    from pathlib import PurePosixPath
+
+    from hil_shared.rundir import MAX_DOCUMENT_BYTES
+
+    top: str | None = None
+    members: list[tarfile.TarInfo] = []
+    total = 0
+    while True:
+        m = tar.next()
+        if m is None:
+            break
+        parts = PurePosixPath(m.name).parts
+        if m.name.startswith("/") or ".." in parts or not (m.isfile() or m.isdir()) or m.issparse():
+            raise _refuse(f"refusing {m.name!r} (only plain files and directories under one run directory)")
+        if top is None:
+            if not m.isdir() or len(parts) != 1:
+                raise _refuse(f"its first member {m.name!r} is not a run directory (a directory at the top)")
+            top = parts[0]
+        elif len(parts) < 2 or parts[0] != top:
+            raise _refuse(f"{m.name!r} is outside the run directory {top!r} (one run directory per archive)")
+        if len(members) >= MAX_RUN_ARCHIVE_MEMBERS:
+            raise _refuse(f"more than {MAX_RUN_ARCHIVE_MEMBERS} members")
+        if m.isfile():
+            limit = MAX_DOCUMENT_BYTES if m.name.endswith(".json") else max_bytes
+            if m.size > limit:
+                raise _refuse(f"{m.name!r} declares {m.size} bytes, more than the {limit} allowed")
+            total += m.size
+            if total > max_bytes:
+                raise _refuse(f"its files declare more than the {max_bytes} bytes a run directory may hold")
+        members.append(m)
+    if top is None:
+        raise _refuse("it is empty")
+    return top, members
+
+
+def unpack_run(cell_run: "CellRun", archive: bytes, root: Path, max_bytes: int = MAX_RUN_ARCHIVE_BYTES
+               ) -> "CellRun":
+    """Unpack a run directory sent back by a worker under ``root``; point the cell (and its result.json) at it.
+
+    The archive is untrusted: it is refused (HilError, nothing written) unless it is one
+    run directory of plain files within the bounds of :func:`_checked_members`.  It is
+    unpacked into a temporary directory under ``root`` and renamed into place whole.
+    """
+    import zlib
+
     from hil_shared.documents import RunResult
     from hil_shared.rundir import RunDir
 
     root.mkdir(parents=True, exist_ok=True)
-    with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
-        names = {m.name.split("/", 1)[0] for m in tar.getmembers()}
-        if len(names) != 1:
-            raise HilError(f"worker archive holds {sorted(names)}, expected one run directory")
-        (name,) = names
-        target = root / name
-        if target.exists():  # a local run of the same second: keep both
-            target = root / f"{name}-w{secrets.token_hex(2)}"
-        bad = [m.name for m in tar.getmembers() if m.name.startswith("/") or ".." in Path(m.name).parts
-               or not (m.isfile() or m.isdir())]
-        if bad:
-            raise HilError(f"worker archive: refusing {bad[0]!r} (only plain files under one run directory)")
-        tmp = Path(tempfile.mkdtemp(prefix=".unpack-", dir=root))
-        try:
+    try:
+        with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
+            name, members = _checked_members(tar, max_bytes)
+            target = root / name
+            if target.exists():  # a local run of the same second: keep both
+                target = root / f"{name}-w{secrets.token_hex(2)}"
+            tmp = Path(tempfile.mkdtemp(prefix=".unpack-", dir=root))
             try:
-                tar.extractall(tmp, filter="data")
-            except TypeError:  # Python < 3.11.4: no extraction filters (the members were checked above)
-                tar.extractall(tmp)
-            os.replace(tmp / name, target)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+                try:
+                    tar.extractall(tmp, members=members, filter="data")
+                except TypeError:  # Python < 3.11.4: no extraction filters (the members were checked above)
+                    tar.extractall(tmp, members=members)
+                os.replace(tmp / name, target)
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+    except (tarfile.TarError, EOFError, zlib.error) as err:
+        raise _refuse(f"cannot be read or unpacked as a gzip tar archive ({type(err).__name__}: {err})") from None
     cell_run.run_dir = target
     res_path = RunDir(target).result
     if cell_run.result is not None:
         cell_run.result.run_dir = str(target)
-    if res_path.is_file():
-        try:
-            doc = RunResult.load(res_path)
-            doc.run_dir = str(target)
-            doc.write(res_path)
-        except HilError:
-            pass  # the cell's outcome already says what was wrong with it
+    try:
+        doc = RunResult.load(res_path)  # the bounded, typed reader: a worker's documents are untrusted
+        doc.run_dir = str(target)
+        doc.write(res_path)
+    except HilError:
+        pass  # missing or damaged: the cell's outcome already says what was wrong with it
     return cell_run
 
 
