@@ -29,7 +29,8 @@ from hil.campaign.engine import CellRun, CellSpec, default_jobs, run_cells
 from hil.campaign.executors import ExecutorSettings, make_executor
 from hil.campaign.stop import CampaignStop
 from hil.history import TrendsSettings
-from hil.campaign.table import CampaignVerdict, build_rows, format_table, write_paper_table
+from hil.campaign.output import campaign_output
+from hil.campaign.table import PAPER_TABLE, CampaignVerdict, build_rows, format_table, write_paper_table
 from hil.progress import Progress
 from hil.spec import DutChoice, RunRequest
 from hil_shared.run_settings import RunSettings
@@ -216,10 +217,8 @@ def run_paper_campaign(cs: CampaignSettings | None = None, *, stream: TextIO | N
     cs = cs or CampaignSettings()
     data = load_campaign_data(cs.campaign_file)
     jobs = default_jobs(cs.mode) if cs.jobs is None else cs.jobs
+    out = campaign_output(cs.out, "paper", data.path)
     try:
-        out = Path(cs.out).resolve()
-        if out.exists() and not out.is_dir():
-            raise ConfigError(f"campaign output {out}: exists and is not a directory")
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise ConfigError(f"campaign output {str(cs.out)[:200]}: cannot be used: {err.strerror or err}") from None
@@ -245,7 +244,7 @@ def _finish(cs: CampaignSettings, data, out: Path, runs, jobs: int, t0: float, s
         runs = [dataclasses.replace(c, firmware_version=cs.firmware_version) for c in runs]
     rows = build_rows(runs, data, base_dir=out)
     sim = sum(c.simulated_s for c in runs)
-    table = write_paper_table(out / "paper_table.json", rows, data, mode=cs.mode, duration_s=cs.duration_s,
+    table = write_paper_table(out / PAPER_TABLE, rows, data, mode=cs.mode, duration_s=cs.duration_s,
                               seed=cs.seed, jobs=jobs, settings=settings.to_mapping(cs),
                               wall_s=round(wall, 3), simulated_s=round(sim, 3))
     verdict = CampaignVerdict.of(rows)

@@ -29,6 +29,7 @@ from hil.campaign.engine import CellRun, default_jobs, run_cells
 from hil.campaign.executors import ExecutorSettings, make_executor
 from hil.campaign.file import CampaignFile, RelativeLimit, load_campaign_file
 from hil.campaign.paper import CampaignSettings
+from hil.campaign.output import campaign_output
 from hil.campaign.matrix import MatrixCell, cpu_probe_s, estimate_wall_s, expand, plan_text
 from hil.history import TrendsSettings
 from hil.progress import Progress
@@ -249,9 +250,7 @@ def run_campaign_file(path: str | Path, cs: FileCampaignSettings | None = None, 
     cs = cs or FileCampaignSettings()
     stream = stream if stream is not None else sys.stdout
     cf = load_campaign_file(path)
-    out = Path(cs.out).resolve()
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"campaign output {out}: exists and is not a directory")
+    out = campaign_output(cs.out, cf.name, cf.path)  # another campaign's table there is refused
     base = load_baseline(cs.baseline) if cs.baseline else None  # a bad baseline is refused before anything runs
     rel = baseline_limits(cf, cs) if base is not None else ()
     cells = expand(cf, out, bus=cs.bus, dut_args=cs.dut_args)

@@ -30,6 +30,8 @@ except ImportError:  # pragma: no cover - the reference package is part of the d
 from hil_shared.rundir import write_json
 
 TABLE_FORMAT = "hil.paper_table/2"
+#: the paper campaign's table in its output directory
+PAPER_TABLE = "paper_table.json"
 
 
 def _band_verdict(th: Threshold, max_red: float | None, mean_red: float | None,
