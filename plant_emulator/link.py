@@ -74,6 +74,9 @@ class PlantLink:
         self.rx_other = FrameStats()  # anything that is not a DUT message (unknown ids, malformed, foreign)
         #: this run's DUT is the one sender of DUT frames; anything else is counted foreign and ignored
         self.members = BusMembers(TX_MESSAGES, RX_MESSAGES)
+        #: when the first foreign frame arrived (``clock`` ns; None: none yet); the loop ends the run after it
+        self.foreign_first_ns: int | None = None
+        self.foreign_frames = 0
         self._cmd_counter = CounterMonitor()
         self._hb_counter = CounterMonitor()
         self._status_counter = 0
@@ -227,6 +230,7 @@ class PlantLink:
         if status == "ok" and self.members.foreign(name, msg.channel):
             stats.foreign += 1
             status = "foreign"
+            self._on_foreign(name, msg.channel, now)
         if status == "ok":
             sig = d.signals
             if aid == self._id_cmd:
@@ -238,6 +242,13 @@ class PlantLink:
         rec = self.recorder
         if rec is not None:
             rec.frame(now - self.t0_ns, "rx", aid, msg.is_extended_id, msg.dlc, msg.data, name, d.signals, status)
+
+    def _on_foreign(self, name: str | None, sender: object, now: int) -> None:
+        self.foreign_frames += 1
+        if self.foreign_first_ns is None:
+            self.foreign_first_ns = now
+            if self.on_event is not None:
+                self.on_event("foreign_frame", {"message": name, "sender": str(sender), "peer": str(self.members.peer)})
 
     def _on_command(self, sig: dict, now: int, stats: FrameStats) -> None:
         expected = self.expected_step

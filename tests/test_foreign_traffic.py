@@ -4,6 +4,8 @@ Two cases through the CLI on a fixed udp_multicast group and port (what the docs
 suggested for watching a run): two runs sharing it, and a third node that sends a
 spoofed ``PlantStatus(finished)``.  Both end ``error`` / ``foreign_traffic``, never a
 firmware ``fail`` or a DUT that "hung"; the reference DUT does not obey the spoof.
+Both end early: the emulator stops the run ``FOREIGN_STOP_S`` after the first foreign
+frame, so the runs are given 20 s of simulated time and must end long before it.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def _fixed_bus() -> tuple[str, int]:
     return "ff11::" + ":".join(secrets.token_hex(2) for _ in range(3)), 20000 + secrets.randbelow(20000)
 
 
-def _run(out: Path, channel: str, port: int, duration: str = "3") -> subprocess.Popen:
+def _run(out: Path, channel: str, port: int, duration: str = "20") -> subprocess.Popen:
     return subprocess.Popen([PY, "-m", "hil", "run", "--condition", "table2-1", "--duration", duration, "--out",
                              str(out), "-q", *PATIENT, "--bus-channel", channel, "--bus-port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -48,18 +50,24 @@ def _result(p: subprocess.Popen, out: Path):
 def test_two_runs_on_one_group_and_port_are_both_foreign_traffic_errors(tmp_path):
     channel, port = _fixed_bus()
     a, b = _run(tmp_path / "a", channel, port), _run(tmp_path / "b", channel, port)
+    stops = []
     for p, out in ((a, tmp_path / "a"), (b, tmp_path / "b")):
         code, res = _result(p, out)
         assert code == 3 and res.outcome == "error" and res.reason_code == "foreign_traffic", res.reason
         heard = [(res.frames[side] or {}).get("foreign") or 0 for side in ("plant", "dut")]
         assert max(heard) > 0, res.frames
+        stops.append(res.safe_stop.reason)
+        # the run ended early: a safe stop long before the 20 s planned (its own for foreign traffic, or its
+        # DUT's exit when that DUT obeyed the other run's plant, whose status it heard first)
+        assert res.steps.done < res.steps.planned // 2, res.steps
+    assert "foreign_traffic" in stops, stops
 
 
 @pytest.mark.timeout(1200)
 def test_a_spoofed_plant_status_is_foreign_and_not_obeyed_by_the_reference_dut(tmp_path):
     channel, port = _fixed_bus()
     out = tmp_path / "runs"
-    p = _run(out, channel, port, duration="4")
+    p = _run(out, channel, port)
     proto = Protocol()
     ep = BusEndpoint(BusConfig(channel=channel, port=port).resolved(), "spoofer")
     sent = []
@@ -92,6 +100,8 @@ def test_a_spoofed_plant_status_is_foreign_and_not_obeyed_by_the_reference_dut(t
     assert code == 3 and res.reason_code == "foreign_traffic", res.reason
     report = res.dut.report
     assert report is not None and report.frames["foreign"] > 0
-    # the DUT ignored the spoof: it answered every step and stopped when the real plant finished
-    assert report.exit_reason == "plant_finished"
-    assert res.steps.answered == res.steps.done == res.steps.planned
+    # the DUT ignored the spoofed "finished": it answered every step until the real plant's safe stop, which
+    # came for the foreign traffic, long before the 20 s planned
+    assert res.safe_stop.reason == "foreign_traffic", res.safe_stop
+    assert report.exit_reason == "plant_safe_stop"
+    assert res.steps.answered == res.steps.done < res.steps.planned // 2, res.steps

@@ -12,7 +12,10 @@ from hil_shared.run_settings import RunSettings
 from plant_emulator.link import PlantLink
 from plant_emulator.model.plant import recorded_truth
 
-from .records import PROGRESS_PERIOD_NS, STATUS_PERIOD_NS, Outcome, Stop, OperatorStop, StepLog, StopRequest
+from .records import (FOREIGN_STOP_S, PROGRESS_PERIOD_NS, STATUS_PERIOD_NS, Outcome, Stop, OperatorStop, StepLog,
+                      StopRequest)
+
+FOREIGN_STOP_NS = int(FOREIGN_STOP_S * 1e9)
 
 __all__ = ["StepMachinery", "progress_line"]
 
@@ -95,9 +98,22 @@ class StepMachinery:
             self.next_progress_ns = now + PROGRESS_PERIOD_NS
         self.check_dut(now)
 
+    def check_bus(self) -> None:
+        """End the run (Stop ``foreign_traffic``) :data:`FOREIGN_STOP_S` after the first foreign frame."""
+        link = self.link
+        first = link.foreign_first_ns
+        if first is None:
+            return
+        elapsed = link.clock() - first  # on the link's clock, which stamped the first one
+        if elapsed >= FOREIGN_STOP_NS:
+            raise Stop("foreign_traffic", f"{link.foreign_frames} frames from a sender that is not this run's plant "
+                                          f"or DUT in {elapsed * 1e-9:.2f} s since the first: another node is on "
+                                          f"this run's bus")
+
     def check_dut(self, now: int) -> None:
         if self.stop_request.signame is not None:
             raise OperatorStop(self.stop_request)
+        self.check_bus()
         link = self.link
         if link.hb_state == link.DUT_STATE["fault"]:
             raise Stop("dut_fault", f"DUT heartbeat reports state fault (FaultCode {link.hb_fault_code})")

@@ -23,6 +23,7 @@ class StartAndEnd:
             now = self.clock()
             if self.stop_request.signame is not None:
                 raise OperatorStop(self.stop_request)
+            self.check_bus()
             if link.hb_state in ready:
                 self.event("dut_ready", {"dut_state": link.hb_state, "after_s": (now - self.t0) * 1e-9})
                 self.attach_watch()

@@ -13,13 +13,16 @@ from plant_emulator.stop_request import StopRequest
 import numpy as np
 
 __all__ = ["StepLog", "Outcome", "Stop", "OperatorStop", "StopRequest", "STATUS_PERIOD_NS", "PROGRESS_PERIOD_NS",
-           "END_REPEATS", "END_SPACING_S", "SAFE_TAIL_S"]
+           "END_REPEATS", "END_SPACING_S", "SAFE_TAIL_S", "FOREIGN_STOP_S"]
 
 STATUS_PERIOD_NS = 20_000_000
 PROGRESS_PERIOD_NS = 100_000_000
 END_REPEATS = 5
 END_SPACING_S = 0.02
 SAFE_TAIL_S = 0.1  # simulated time the plant keeps integrating in its safe state after a stop
+#: wall time a run goes on after the first foreign frame (its count then shows how busy the other node is) before
+#: it ends with a safe stop ``foreign_traffic``: a run on a shared bus is an error whatever follows, so it ends early
+FOREIGN_STOP_S = 0.2
 
 
 class StepLog:
