@@ -83,3 +83,17 @@ def test_the_undamaged_run_still_replays(recorded_run, tmp_path, capsys):
     # the check refuses only what cannot be replayed: the source run itself replays and passes
     assert main(["replay", str(recorded_run), "--out", str(tmp_path / "out"), "-q"]) == 0
     assert len(list((tmp_path / "out").iterdir())) == 1
+
+
+@pytest.mark.parametrize("name, data, why", [
+    ("damaged.blf", b"\x00" * 64 + b"not a BLF file" * 50, "cannot be read: BLFParseError"),
+    ("damaged.asc", b"\xff\xfe" + b"\x80" * 500, "cannot be read: UnicodeDecodeError"),
+    ("empty.asc", b"date Fri Dec 25 12:00:00 2026\nbase hex  timestamps absolute\n", "holds no DUT command"),
+], ids=["damaged-blf", "damaged-asc", "no-dut-commands"])
+def test_a_can_log_that_cannot_be_replayed_is_refused_before_the_replay_starts(tmp_path, capsys, name, data, why):
+    log = tmp_path / name
+    log.write_bytes(data)
+    code = main(["replay", str(log), "--condition", "table1-1", "--out", str(tmp_path / "out"), "-q"])
+    err = capsys.readouterr().err
+    assert code == EXIT_CONFIG and why in err and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists()

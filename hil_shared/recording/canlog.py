@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 import os
+import struct
+import zlib
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -156,10 +158,12 @@ def read_log(path: str | os.PathLike) -> Iterator[can.Message]:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"CAN log {p}: not a file")
+    from can.io.blf import BLFParseError
+
     try:
         yield from can.LogReader(str(p))
-    except (ValueError, OSError) as err:
-        raise ConfigError(f"CAN log {p}: cannot be read: {err}") from err
+    except (ValueError, OSError, EOFError, struct.error, zlib.error, BLFParseError) as err:  # a damaged log
+        raise ConfigError(f"CAN log {p}: cannot be read: {type(err).__name__}: {err}") from err
 
 
 def dut_commands_from_recording(rec: Recording) -> dict[int, tuple[float, float, float]]:
@@ -234,8 +238,8 @@ def replay_commands(source: str | os.PathLike) -> dict[int, tuple[float, float, 
     except RecordingError as err:
         raise ConfigError(f"cannot replay {p}: {err}") from None
     if not table:
-        raise ConfigError(f"cannot replay {p}: {where.name} holds no DUT command answering a step (did the DUT "
-                          f"never get ready?); a replay would only send zeros")
+        raise ConfigError(f"cannot replay {p}: {where.name} holds no DUT command answering a step (a run whose DUT "
+                          f"never got ready, or a log without DutCommand frames); a replay would only send zeros")
     return table
 
 
