@@ -31,7 +31,8 @@ from hil_shared.rundir import write_json
 
 #: /3: ours under the run's own names (``paper_max_force_error_N`` ...), the paper's figures as ``published_*``
 TABLE_FORMAT = "hil.paper_table/3"
-
+#: the paper campaign's table in its output directory
+PAPER_TABLE = "paper_table.json"
 
 
 def _band_verdict(th: Threshold, max_red: float | None, mean_red: float | None,

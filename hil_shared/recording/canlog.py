@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 import os
+import struct
+import zlib
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -156,10 +158,12 @@ def read_log(path: str | os.PathLike) -> Iterator[can.Message]:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"CAN log {p}: not a file")
+    from can.io.blf import BLFParseError
+
     try:
         yield from can.LogReader(str(p))
-    except (ValueError, OSError) as err:
-        raise ConfigError(f"CAN log {p}: cannot be read: {err}") from err
+    except (ValueError, OSError, EOFError, struct.error, zlib.error, BLFParseError) as err:  # a damaged log
+        raise ConfigError(f"CAN log {p}: cannot be read: {type(err).__name__}: {err}") from err
 
 
 def dut_commands_from_recording(rec: Recording) -> dict[int, tuple[float, float, float]]:
@@ -211,6 +215,32 @@ def dut_commands(source: str | os.PathLike) -> dict[int, tuple[float, float, flo
         return dut_commands_from_frames(read_log(p))
     raise ConfigError(f"{p}: expected a run directory, a recording (.mcap) or a CAN log "
                       f"({', '.join(LOG_SUFFIXES)})")
+
+
+def replay_commands(source: str | os.PathLike) -> dict[int, tuple[float, float, float]]:
+    """The command table a replay answers with; ConfigError, naming why, for a source that cannot be replayed.
+
+    Refused: a recording that is missing, unreadable or truncated (the writer did not
+    finish it: a replay would answer the lost steps with zeros), and a source with no
+    recorded DUT command at all (a replay of it would only send zeros and judge them).
+    """
+    p = Path(source)
+    where = RunDir(p).recording if p.is_dir() else p
+    try:
+        if p.is_dir() or p.suffix == ".mcap":
+            rec = read_recording(where)
+            if rec.truncated:
+                raise ConfigError(f"cannot replay {p}: {where.name} is truncated ({rec.truncation}); a replay would "
+                                  f"answer the steps it lost with zeros")
+            table = dut_commands_from_recording(rec)
+        else:
+            table = dut_commands(p)
+    except RecordingError as err:
+        raise ConfigError(f"cannot replay {p}: {err}") from None
+    if not table:
+        raise ConfigError(f"cannot replay {p}: {where.name} holds no DUT command answering a step (a run whose DUT "
+                          f"never got ready, or a log without DutCommand frames); a replay would only send zeros")
+    return table
 
 
 def commands_array(table: dict[int, tuple[float, float, float]], n_steps: int) -> np.ndarray:
