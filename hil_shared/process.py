@@ -113,10 +113,12 @@ def _prctl(option: int, value: int) -> bool:
         return False
 
 
-def end_with_parent(sig: int = signal.SIGTERM) -> bool:
+def end_with_parent(sig: int = signal.SIGTERM, parent: int | None = None) -> bool:
     """Have this process get ``sig`` when its parent dies (``PR_SET_PDEATHSIG``); True if armed.
-    For worker processes a pool starts without the exec shim (a campaign's cell workers)."""
-    parent = os.getppid()
+    For worker processes a pool starts without the exec shim (a campaign's cell workers).  ``parent``: the pid
+    that started this process, when known; a parent that died before this call (while this process was still
+    starting up: it has a new parent by now) then ends this process at once too."""
+    parent = os.getppid() if parent is None else int(parent)
     armed = _prctl(_PR_SET_PDEATHSIG, int(sig))
     if armed and os.getppid() != parent:  # the parent died before the signal was armed
         os.kill(os.getpid(), int(sig))

@@ -153,6 +153,22 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux) to find the pool's workers")
+def test_a_worker_whose_campaign_died_while_it_started_ends_at_once():
+    """A pool worker still importing when its campaign is killed has a new parent by the time it arms its
+    death signal: told the campaign's pid, it sees that and ends (SIGKILL) instead of running on."""
+    import signal
+    import subprocess
+    import sys
+
+    code = ("import sys; from hil_shared.process import end_with_parent; "
+            "end_with_parent(9, parent=int(sys.argv[1])); print('ran on')")
+    dead_parent = subprocess.run([sys.executable, "-c", code, "1"], capture_output=True, text=True)
+    assert dead_parent.returncode == -signal.SIGKILL and "ran on" not in dead_parent.stdout
+    import os
+    alive_parent = subprocess.run([sys.executable, "-c", code, str(os.getpid())], capture_output=True, text=True)
+    assert alive_parent.returncode == 0 and "ran on" in alive_parent.stdout
+
+
 def test_a_killed_campaign_leaves_no_pool_worker_running(tmp_path):
     """SIGKILL the campaign process while its two pool workers run cells: the workers (and through them their
     runs' processes) end with it instead of going on with the queued cells."""

@@ -169,7 +169,7 @@ class LocalExecutor(Executor):
         # SIGTERM as an operator stop and go on to the next cell; the run's emulator (SIGTERM: its recording is
         # closed) and DUT end with the worker in turn
         with ProcessPoolExecutor(max_workers=min(self.jobs, len(cells)), initializer=_worker_init,
-                                 initargs=(stop, pids), mp_context=ctx) as pool:
+                                 initargs=(stop, pids, os.getpid()), mp_context=ctx) as pool:
             futures = {pool.submit(_unless_stopped, runner, c): i for i, c in enumerate(cells)}
             pending = set(futures)
             try:
@@ -200,13 +200,14 @@ class LocalExecutor(Executor):
 _STOP: Any = None
 
 
-def _worker_init(stop, pids) -> None:
-    """A pool worker: dies with the campaign, ignores SIGINT between cells (a run takes it during a cell), says
-    its pid so that the campaign can stop its run, and knows the campaign's stop flag."""
+def _worker_init(stop, pids, campaign_pid: int) -> None:
+    """A pool worker: dies with the campaign (``campaign_pid``: a campaign killed while this worker was still
+    importing is seen here too), ignores SIGINT between cells (a run takes it during a cell), says its pid so
+    that the campaign can stop its run, and knows the campaign's stop flag."""
     global _STOP
     from hil_shared.process import end_with_parent
 
-    end_with_parent(signal.SIGKILL)
+    end_with_parent(signal.SIGKILL, parent=campaign_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _STOP = stop
     pids.put(os.getpid())
