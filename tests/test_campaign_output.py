@@ -87,3 +87,19 @@ def test_a_table_that_cannot_be_read_is_not_overwritten(tmp_path, capsys):
     assert "holds a campaign table that cannot be read (campaign.json: not valid JSON" in capsys.readouterr().err
     assert (out / "campaign.json").read_text() == "{not json" and sorted(p.name for p in out.iterdir()) == [
         "campaign.json"]
+
+
+def test_a_campaign_whose_history_cannot_be_written_is_an_error(tmp_path, capsys):
+    """The cells ran and passed, but the history store is unwritable (its directory is a plain file): the
+    campaign's record is lost, so it ends ``error`` (exit 3) and says why, instead of exit 0."""
+    from hil.verdict import EXIT_ERROR
+
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the history's directory should be\n")
+    out = tmp_path / "night"
+    code = main(["campaign", str(_campaign(tmp_path, "alpha")), "--out", str(out), "-q",
+                 "--history", str(blocker / "history.sqlite")])
+    printed = capsys.readouterr()
+    assert code == EXIT_ERROR, printed.out
+    assert "the history could not be written" in printed.out
+    assert _table(out)["rows"][0]["verdict"] == "pass"  # the cells' own verdicts are kept in the document

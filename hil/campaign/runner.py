@@ -125,10 +125,17 @@ class FileCampaignResult:
     report_path: Path | None = None
     junit_path: Path | None = None
     wall_s: float = 0.0
+    #: the history store could not be written (the campaign then ends ``error``, exit 3: its record is lost)
+    history_error: str | None = None
 
     @property
     def exit_code(self) -> int:
-        return self.verdict.exit_code
+        from hil.verdict import EXIT_ERROR, EXIT_INTERRUPTED
+
+        code = self.verdict.exit_code
+        if self.history_error is not None and code != EXIT_INTERRUPTED:
+            return EXIT_ERROR
+        return code
 
 
 def baseline_limits(cf: CampaignFile, cs: FileCampaignSettings) -> tuple[RelativeLimit, ...]:
@@ -291,7 +298,7 @@ def run_campaign_file(path: str | Path, cs: FileCampaignSettings | None = None, 
         from hil.junit import write_junit
 
         result.junit_path = write_junit(cs.junit, f"campaign {cf.name}", junit_cases(cf, rows))
-    history = append_history(cf, cs, cells, runs, rows, verdict, out)
+    history, result.history_error = append_history(cf, cs, cells, runs, rows, verdict, out)
     print(f"campaign document: {document}", file=stream)
     for label, p in (("report", result.report_path), ("junit", result.junit_path), ("history", history)):
         if p is not None:
@@ -299,17 +306,22 @@ def run_campaign_file(path: str | Path, cs: FileCampaignSettings | None = None, 
     print(f"wall {wall:.1f} s for {doc['simulated_s']:.1f} s simulated ({len(runs)} cells, {jobs} at a time)",
           file=stream)
     print(verdict.line(cf.name), file=stream)
+    if result.history_error is not None:
+        print(f"campaign ERROR: the history could not be written ({result.history_error}): this campaign is in "
+              f"its document but not in the history", file=stream)
     return result
 
 
 def append_history(cf: CampaignFile, cs: FileCampaignSettings, cells: Sequence[MatrixCell], runs: Sequence[CellRun],
-                   rows: Sequence[Mapping[str, Any]], verdict: FileCampaignVerdict, out: Path) -> Path | None:
-    """Append the cells to the history store (``cs.history``, default ``OUT/history.sqlite``); never fatal."""
+                   rows: Sequence[Mapping[str, Any]], verdict: FileCampaignVerdict,
+                   out: Path) -> tuple[Path | None, str | None]:
+    """Append the cells to the history store (``cs.history``, default ``OUT/history.sqlite``): ``(path, None)``,
+    ``(None, None)`` with the history off, ``(None, why)`` when it could not be written (never raises)."""
     from hil.history import CellRecord, History, history_path, record_from_result
 
     path = history_path(cs.history, out / "history.sqlite")
     if path is None:
-        return None
+        return None, None
     records = []
     for cell, run, row in zip(cells, runs, rows):
         if run.result is not None:
@@ -331,5 +343,5 @@ def append_history(cf: CampaignFile, cs: FileCampaignSettings, cells: Sequence[M
                      outcome=verdict.outcome)
     except Exception as err:  # noqa: BLE001 - the document is written; say what was not
         print(f"history not written: {type(err).__name__}: {err}", file=sys.stderr)
-        return None
-    return path
+        return None, f"{type(err).__name__}: {err}"
+    return path, None
