@@ -176,11 +176,17 @@ def test_sigkill_leaves_readable_file_losing_less_than_a_second(tmp_path, kill_w
         first = proc.stdout.readline().split()
         assert first[0] == "writer", first
         writer_pid = int(first[1])
-        while last_printed < 1500:  # at least 1.5 s of data recorded
+        # the writer is a process of its own that imports mcap and numpy first: on a loaded host that can take
+        # longer than the 1.5 s below, and what it has not begun to write is only in the spool. The claim here
+        # is about its flushing, so the 1.5 s are counted from the moment it has written the file's start.
+        started = None
+        while started is None or last_printed < started + 1500:  # 1.5 s of data once the writer is writing
             line = proc.stdout.readline()
             assert line, "fake run ended early"
             last_printed = int(line)
-            assert time.monotonic() < deadline, "fake run too slow to reach step 1500"
+            if started is None and path.exists() and path.stat().st_size > 0:
+                started = last_printed
+            assert time.monotonic() < deadline, "fake run too slow to reach 1.5 s after the writer started"
         os.kill(proc.pid, signal.SIGKILL)
         if kill_writer:
             os.kill(writer_pid, signal.SIGKILL)
