@@ -39,7 +39,7 @@ from hil_shared import settings
 from hil_shared.errors import ConfigError
 from hil_shared.run_settings import RunSettings
 from hil_shared.settings import borrow, setting
-from reports.diff import better_side, finite_number, is_worse
+from hil_reports.diff import better_side, finite_number, is_worse
 
 H = ("harness",)
 SCHEMA_VERSION = 1

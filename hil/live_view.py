@@ -4,7 +4,7 @@ A thread of the harness follows the run's ``recording.mcap`` as the recording's
 writer process flushes it (every 0.25 s of data,
 :class:`hil_shared.recording.reader.RecordingTail`) and logs each new piece into
 one rerun stream with the entities and the default blueprint of the recorded
-``.rrd`` (:func:`reports.rerun_view.log_recording`, :func:`reports.rerun_view.blueprint`).
+``.rrd`` (:func:`hil_reports.rerun_view.log_recording`, :func:`hil_reports.rerun_view.blueprint`).
 It reads only what the emulator has already recorded, so the emulator's loop
 does no extra work for it.
 
@@ -51,7 +51,7 @@ class LiveView:
                  save: str | Path | None = None, out: TextIO = sys.stderr) -> None:
         import rerun as rr
 
-        from reports.rerun_view import APPLICATION_ID, has_display
+        from hil_reports.rerun_view import APPLICATION_ID, has_display
 
         from hil_shared.recording.reader import RecordingTail
 
@@ -100,7 +100,7 @@ class LiveView:
 
     def poll(self) -> int:
         """Send what the recording gained since the last poll; returns the truth rows sent."""
-        from reports.rerun_view import blueprint, log_recording
+        from hil_reports.rerun_view import blueprint, log_recording
 
         piece = self.tail.poll()
         if piece is None:

@@ -333,14 +333,14 @@ _REPORTS = pytest.StashKey[dict]()   # item -> {run_dir: report index Path or er
 
 
 def _rrd_of(run_dir: Path) -> Path:
-    from reports.rerun_view import make_rrd
+    from hil_reports.rerun_view import make_rrd
 
     return Path(make_rrd(run_dir))
 
 
 def _report_of(run_dir: Path) -> Path:
     from hil_shared.rundir import RunDir
-    from reports.run_report import build_run_report
+    from hil_reports.run_report import build_run_report
 
     if not RunDir(run_dir).result.is_file():
         raise FileNotFoundError("the run has no result document")

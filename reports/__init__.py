@@ -1,12 +1,12 @@
 """Report generation: HTML campaign reports, plots, paper-vs-ours tables, rerun files.
 
-Public entry points (imported lazily, so ``import reports`` stays cheap):
+Public entry points (imported lazily, so ``import hil_reports`` stays cheap):
 
-* :func:`build_report` (``reports.html``): campaign results JSON -> ``index.html``.
-* :func:`build_run_report` (``reports.run_report``): one run directory -> ``report/index.html``.
-* :func:`diff_runs`, :func:`diff_campaigns` (``reports.diff``): what changed between two runs or campaigns.
-* :func:`markdown_summary` (``reports.markdown``): results -> Markdown for CI job pages.
-* :func:`make_rrd`, :func:`make_overlay_rrd`, :func:`view` (``reports.rerun_view``): run directory (or
+* :func:`build_report` (``hil_reports.html``): campaign results JSON -> ``index.html``.
+* :func:`build_run_report` (``hil_reports.run_report``): one run directory -> ``report/index.html``.
+* :func:`diff_runs`, :func:`diff_campaigns` (``hil_reports.diff``): what changed between two runs or campaigns.
+* :func:`markdown_summary` (``hil_reports.markdown``): results -> Markdown for CI job pages.
+* :func:`make_rrd`, :func:`make_overlay_rrd`, :func:`view` (``hil_reports.rerun_view``): run directory (or
   several, overlaid) -> rerun ``.rrd``.
 """
 
@@ -18,14 +18,14 @@ __all__ = ["build_report", "build_run_report", "diff_runs", "diff_campaigns", "m
            "make_overlay_rrd", "view"]
 
 _LAZY = {
-    "build_report": "reports.html",
-    "build_run_report": "reports.run_report",
-    "diff_runs": "reports.diff",
-    "diff_campaigns": "reports.diff",
-    "make_overlay_rrd": "reports.rerun_view",
-    "markdown_summary": "reports.markdown",
-    "make_rrd": "reports.rerun_view",
-    "view": "reports.rerun_view",
+    "build_report": "hil_reports.html",
+    "build_run_report": "hil_reports.run_report",
+    "diff_runs": "hil_reports.diff",
+    "diff_campaigns": "hil_reports.diff",
+    "make_overlay_rrd": "hil_reports.rerun_view",
+    "markdown_summary": "hil_reports.markdown",
+    "make_rrd": "hil_reports.rerun_view",
+    "view": "hil_reports.rerun_view",
 }
 
 
@@ -34,7 +34,7 @@ def __getattr__(name: str) -> Any:
         import importlib
 
         return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'reports' has no attribute {name!r}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:

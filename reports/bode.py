@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
-from reports.run_plots import pyplot
+from hil_reports.run_plots import pyplot
 
 
 def bode_figure(response: Mapping[str, Any] | None, out_png: Path, title: str) -> Path | None:

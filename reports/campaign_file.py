@@ -14,8 +14,8 @@ import os
 from pathlib import Path
 from typing import Any, Mapping
 
-from reports.html import CSS, render_table
-from reports.tables import Link, TableModel
+from hil_reports.html import CSS, render_table
+from hil_reports.tables import Link, TableModel
 
 
 def _verdict(v: Any) -> str:

@@ -11,7 +11,7 @@ Two runs (e.g. last night's firmware and tonight's on the same condition):
   difference, and which signal parts first (a firmware change shows in the
   commands a step or more before the force follows);
 * optionally a figure of both runs (:func:`diff_figure`) and one rerun file with
-  both overlaid (:func:`reports.rerun_view.make_overlay_rrd`).
+  both overlaid (:func:`hil_reports.rerun_view.make_overlay_rrd`).
 
 Two campaigns: their cells matched by condition and controller; a cell *got
 worse* when its run's outcome is worse (pass < fail < error), its asserted cell
@@ -144,7 +144,7 @@ class RunDiff:
     files: dict[str, str] = field(default_factory=dict)
     #: recordings that could not be compared whole (unreadable, truncated): ``hil diff`` exits 3 on any
     recording_problems: list[str] = field(default_factory=list)
-    #: every compared signal (reports.run_series.SIGNALS order), whether or not it parted
+    #: every compared signal (hil_reports.run_series.SIGNALS order), whether or not it parted
     signals: list[SignalParting] = field(default_factory=list)
 
     @property
@@ -255,10 +255,10 @@ def diff_runs(run_a: str | os.PathLike, run_b: str | os.PathLike, *, tolerance_N
               tolerance_V: float = 0.05) -> RunDiff:
     """Compare two run directories (A the reference); reads their result.json and recordings.
 
-    Each of :data:`reports.run_series.SIGNALS` is compared with the tolerance of its unit
+    Each of :data:`hil_reports.run_series.SIGNALS` is compared with the tolerance of its unit
     (N, Pa, V); :attr:`RunDiff.first_parted` names the one that parts first."""
     from hil_shared.rundir import RunDir
-    from reports.run_report import load_result
+    from hil_reports.run_report import load_result
 
     ra, rb = load_result(run_a), load_result(run_b)
     names = list(dict.fromkeys([m.name for m in ra.measurements] + [m.name for m in rb.measurements]))
@@ -279,7 +279,7 @@ def diff_runs(run_a: str | os.PathLike, run_b: str | os.PathLike, *, tolerance_N
     (sa, pa), (sb, pb) = _series(RunDir(run_a)), _series(RunDir(run_b))
     d.recording_problems = [f"{side}: {p}" for side, p in (("A", pa), ("B", pb)) if p]
     if sa is not None and sb is not None:
-        from reports.run_series import SIGNALS, first_parting
+        from hil_reports.run_series import SIGNALS, first_parting
 
         d.traces_compared = True
         tolerance = {"N": tolerance_N, "Pa": tolerance_Pa, "V": tolerance_V}
@@ -297,7 +297,7 @@ def diff_runs(run_a: str | os.PathLike, run_b: str | os.PathLike, *, tolerance_N
 def _series(rd):
     from hil_shared.errors import HilError
     from hil_shared.recording import read_recording
-    from reports.run_series import run_series
+    from hil_reports.run_series import run_series
 
     if not rd.recording.is_file():
         return None, None
@@ -321,7 +321,7 @@ def diff_figure(run_a: str | os.PathLike, run_b: str | os.PathLike, d: RunDiff, 
     """Both runs overlaid: force (with F_ref), force error, p1, p2 and the three commands, each panel marked
     where that signal parts; the first signal to part is named in the title."""
     from hil_shared.rundir import RunDir
-    from reports.run_plots import fitted_title, pyplot, shade_window, thin
+    from hil_reports.run_plots import fitted_title, pyplot, shade_window, thin
 
     (sa, _), (sb, _) = _series(RunDir(run_a)), _series(RunDir(run_b))
     if sa is None or sb is None:
@@ -452,7 +452,7 @@ class CampaignDiff:
 def diff_campaigns(campaign_a: str | os.PathLike, campaign_b: str | os.PathLike, *, band_pct: float = 10.0,
                    band_abs: float = 1.0, figures: Iterable[str] = CELL_FIGURES) -> CampaignDiff:
     """Match two campaigns' cells by condition and controller; every cell compared, the worse ones flagged."""
-    from reports.campaign_table import load_campaign
+    from hil_reports.campaign_table import load_campaign
 
     ca, cb = load_campaign(campaign_a), load_campaign(campaign_b)
     rows_a = {(r.condition, r.controller): r for r in ca.rows}

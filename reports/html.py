@@ -2,12 +2,12 @@
 
 The report holds the paper's table1-1 figures and Tables 4-6 beside ours, every
 run's numbers and verdict, one small-multiples figure per condition (each
-controller beside PID, :mod:`reports.plots`), tick-lateness percentiles of the
+controller beside PID, :mod:`hil_reports.plots`), tick-lateness percentiles of the
 realtime runs, timing and frame-statistics tables, and links to each run's
 ``result.json``, ``recording.mcap``, rerun ``recording.rrd`` (made here, next to
 the MCAP) and, for the runs that did not pass, the run's own page
-(:mod:`reports.run_report`, under ``runs/``).  ``summary.md`` (see
-:mod:`reports.markdown`) is written beside ``index.html``.
+(:mod:`hil_reports.run_report`, under ``runs/``).  ``summary.md`` (see
+:mod:`hil_reports.markdown`) is written beside ``index.html``.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ from hil_shared import rundir
 from hil_shared.errors import HilError
 from hil_shared.rundir import RunDir
 from hil_shared.recording import read_recording
-from reports.campaign_table import load_campaign
-from reports.markdown import markdown_summary
-from reports.page import CSS, rel_path, render_table
-from reports.paper import label
-from reports.plots import Cell, condition_figure, lateness_figure, series_of
-from reports.tables import Link, frames_table, paper_tables, results_table, timing_table
+from hil_reports.campaign_table import load_campaign
+from hil_reports.markdown import markdown_summary
+from hil_reports.page import CSS, rel_path, render_table
+from hil_reports.paper import label
+from hil_reports.plots import Cell, condition_figure, lateness_figure, series_of
+from hil_reports.tables import Link, frames_table, paper_tables, results_table, timing_table
 
 __all__ = ["build_report", "render_table"]
 
@@ -84,7 +84,7 @@ def build_report(results_path: str | os.PathLike, out_dir: str | os.PathLike, *,
                 problems.append(f"{r.condition}/{r.controller}: {err}")
             if rrd == "always" or (rrd == "failed" and r.data.get("outcome", "pass") != "pass"):
                 try:
-                    from reports.rerun_view import make_rrd
+                    from hil_reports.rerun_view import make_rrd
 
                     lk.append(Link("rrd", rel_path(make_rrd(r.run_dir), out)))
                 except Exception as err:  # noqa: BLE001 - a report shows what it could not make
@@ -92,7 +92,7 @@ def build_report(results_path: str | os.PathLike, out_dir: str | os.PathLike, *,
             if RunDir(r.run_dir).result.is_file() and (rrd == "always" or r.data.get("outcome", "pass") != "pass"
                                                         or r.data.get("passed") is False):
                 try:
-                    from reports.run_report import build_run_report
+                    from hil_reports.run_report import build_run_report
 
                     page = build_run_report(r.run_dir, out / "runs" / _slug(f"{r.condition}-{r.controller}"))
                     lk.append(Link("report", rel_path(page, out)))

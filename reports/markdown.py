@@ -5,9 +5,9 @@ from __future__ import annotations
 import os
 from typing import Any
 
-from reports.campaign_table import Campaign, load_campaign
-from reports.paper import label
-from reports.tables import cell_verdict, format_cell, ours_name, paper_value
+from hil_reports.campaign_table import Campaign, load_campaign
+from hil_reports.paper import label
+from hil_reports.tables import cell_verdict, format_cell, ours_name, paper_value
 
 __all__ = ["markdown_summary"]
 
@@ -16,7 +16,7 @@ def markdown_summary(results: Campaign | dict | str | os.PathLike) -> str:
     """A Markdown page: verdict counts and one line per run (ours vs. paper).
 
     ``results`` is a campaign results dict (as in the results JSON), a path to
-    that JSON, or a loaded :class:`~reports.campaign.Campaign`.
+    that JSON, or a loaded :class:`~hil_reports.campaign.Campaign`.
     """
     campaign = results if isinstance(results, Campaign) else load_campaign(results)
     rows = campaign.rows

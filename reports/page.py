@@ -1,6 +1,6 @@
 """The HTML pieces both report pages use: the style sheet, a table, a relative link.
 
-:mod:`reports.html` (the campaign page) and :mod:`reports.run_report` (one run's page)
+:mod:`hil_reports.html` (the campaign page) and :mod:`hil_reports.run_report` (one run's page)
 stand on this module and never import each other.
 """
 
@@ -10,7 +10,7 @@ import html
 import os
 from pathlib import Path
 
-from reports.tables import Link, TableModel, format_cell
+from hil_reports.tables import Link, TableModel, format_cell
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px;color:#222}

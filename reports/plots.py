@@ -19,9 +19,9 @@ from typing import Sequence
 import numpy as np
 
 from hil_shared.recording import Recording
-from reports.paper import label
-from reports.run_plots import OUTCOME_COLOURS, pyplot, thin
-from reports.run_series import RunSeries, run_series
+from hil_reports.paper import label
+from hil_reports.run_plots import OUTCOME_COLOURS, pyplot, thin
+from hil_reports.run_series import RunSeries, run_series
 
 #: the paper's figure for each condition (experiments.md)
 PAPER_FIGURES = {"table1-1": "Fig. 17", "table1-2": "Fig. 18", "table2-2": "Fig. 21",

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 
-from reports.run_series import COMMAND_LIMIT_V, COMMANDS, RunSeries
+from hil_reports.run_series import COMMAND_LIMIT_V, COMMANDS, RunSeries
 
 OUTCOME_COLOURS = {"pass": "#2a7a2a", "fail": "#c62828", "error": "#8e24aa"}
 _MAX_POINTS = 6000

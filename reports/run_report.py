@@ -1,7 +1,7 @@
 """The report of one run directory: :func:`build_run_report` (``hil report RUN_DIR``).
 
 ``RUN_DIR/report/`` (or the directory given) gets ``index.html``, ``run.png`` (the
-five-panel figure of :mod:`reports.run_plots`) and ``summary.md``.  The page opens
+five-panel figure of :mod:`hil_reports.run_plots`) and ``summary.md``.  The page opens
 with the outcome and why, then every measurement with its limit and verdict
 (failing ones first), the figure, the run's events, and links to its files
 (``result.json``, the recording, the rerun file when there is one).
@@ -22,8 +22,8 @@ from typing import Callable
 from hil_shared.documents import RunResult
 from hil_shared.errors import ConfigError, HilError
 from hil_shared.rundir import RunDir
-from reports.page import CSS, rel_path, render_table
-from reports.tables import Link, TableModel
+from hil_reports.page import CSS, rel_path, render_table
+from hil_reports.tables import Link, TableModel
 
 __all__ = ["build_run_report", "load_result", "measurements_table"]
 
@@ -122,8 +122,8 @@ def build_run_report(run_dir: str | os.PathLike, out_dir: str | os.PathLike | No
         say(f"reading {rd.recording}")
         try:
             from hil_shared.recording import read_recording
-            from reports.run_plots import run_figure
-            from reports.run_series import run_series
+            from hil_reports.run_plots import run_figure
+            from hil_reports.run_series import run_series
 
             rec = read_recording(rd.recording)
             if rec.truncated:
@@ -141,7 +141,7 @@ def build_run_report(run_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     bode = None
     if res.response:
         try:
-            from reports.bode import bode_figure
+            from hil_reports.bode import bode_figure
 
             bode = bode_figure(res.response, out / "bode.png", f"{res.condition} / {res.dut.label}")
         except Exception as err:  # noqa: BLE001 - a report shows what it could not make
@@ -152,7 +152,7 @@ def build_run_report(run_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     if rrd and rd.recording.is_file():
         say("making the rerun file")
         try:
-            from reports.rerun_view import make_rrd
+            from hil_reports.rerun_view import make_rrd
 
             make_rrd(rd.path)
         except Exception as err:  # noqa: BLE001 - a report shows what it could not make

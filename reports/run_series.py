@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from hil_shared.recording import Recording
-from reports.rerun_view import pick_truth_columns
+from hil_reports.rerun_view import pick_truth_columns
 
 #: the command voltage at which the emulator saturates drive and valve commands (docs/protocol.md)
 COMMAND_LIMIT_V = 10.0

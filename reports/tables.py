@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-from reports.campaign_table import Campaign, Row
-from reports.paper import label
+from hil_reports.campaign_table import Campaign, Row
+from hil_reports.paper import label
 
 INDEX_LABELS = {
     "max_force_error_N": "max error (N)",

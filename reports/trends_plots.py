@@ -18,8 +18,8 @@ import statistics
 from pathlib import Path
 from typing import Any, Sequence
 
-from reports.paper import label
-from reports.run_plots import fitted_title, pyplot
+from hil_reports.paper import label
+from hil_reports.run_plots import fitted_title, pyplot
 
 
 def trend_figure(condition: str, trends: Sequence[Any], metrics: Sequence[str], out_png: Path, *,

@@ -98,7 +98,7 @@ def test_table_json_round_trips_and_prints_ours_beside_the_papers(tmp_path):
 
 def test_every_output_of_a_campaign_tells_the_same_verdict(tmp_path):
     """One passed, one failed and one errored cell: JSON, Markdown, HTML, printed line and exit code agree."""
-    from reports import build_report, markdown_summary
+    from hil_reports import build_report, markdown_summary
 
     cells = _three_cells(tmp_path)
     cells.append(CellRun("table2-1", "vl", "fail", "limits: rms_force_error_N = 900 N (limit <= 300)", 300.0, 90.0))

@@ -5,7 +5,7 @@ The floors, bottom to top, as the tree shows them:
 1. ``hil_shared`` (the shared floor: protocol, bus, settings, conditions, limits,
    the fault format, the run-directory documents, the recording format) imports
    nothing of the project above it;
-2. ``plant_emulator``, ``dut_adapters`` and ``reports`` stand on ``hil_shared`` only
+2. ``plant_emulator``, ``dut_adapters`` and ``hil_reports`` (directory ``reports/``) stand on ``hil_shared`` only
    and never import each other (the DUT knows only the protocol: that is what makes
    it swappable for real firmware), nor ``hil``;
 3. ``hil`` (run supervision, verdicts, campaigns, CLI, pytest plugin) is the top
@@ -24,15 +24,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("hil_shared", "plant_emulator", "dut_adapters", "reports", "hil")
+PACKAGES = ("hil_shared", "plant_emulator", "dut_adapters", "hil_reports", "hil")
+#: import name -> its directory in the tree, where they differ (pyproject.toml's package-dir)
+DIRECTORY = {"hil_reports": "reports"}
 
 #: package -> the project packages it may import (besides itself)
 ALLOWED = {
     "hil_shared": (),
     "plant_emulator": ("hil_shared",),
     "dut_adapters": ("hil_shared",),
-    "reports": ("hil_shared",),
-    "hil": ("hil_shared", "plant_emulator", "dut_adapters", "reports"),
+    "hil_reports": ("hil_shared",),
+    "hil": ("hil_shared", "plant_emulator", "dut_adapters", "hil_reports"),
 }
 
 
@@ -65,18 +67,24 @@ def _package_of(name: str) -> str | None:
 
 def _module_name(path: Path) -> str:
     parts = list(path.resolve().relative_to(ROOT).with_suffix("").parts)
+    parts[0] = {d: name for name, d in DIRECTORY.items()}.get(parts[0], parts[0])
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
 
 
 def _all_modules() -> dict[str, Path]:
-    return {_module_name(f): f for pkg in PACKAGES for f in sorted((ROOT / pkg).rglob("*.py"))}
+    return {_module_name(f): f for pkg in PACKAGES for f in _sources(pkg)}
+
+
+def _sources(package: str) -> list[Path]:
+    """The ``.py`` files of a package, found in its directory (``reports/`` for ``hil_reports``)."""
+    return sorted((ROOT / DIRECTORY.get(package, package)).rglob("*.py"))
 
 
 @pytest.mark.parametrize("package", PACKAGES)
 def test_package_imports_only_the_floors_below_it(package):
-    files = sorted((ROOT / package).rglob("*.py"))
+    files = _sources(package)
     assert files, f"no sources under {package}"
     allowed = set(ALLOWED[package]) | {package}
     offences = sorted({f"{f.relative_to(ROOT).as_posix()} imports {name}" for f in files for name in _imports(f)
@@ -175,8 +183,23 @@ def test_the_rule_catches_an_upward_import(tmp_path):
 
 
 def test_the_emulator_and_dut_sides_load_no_top_floor():
-    """Importing the shared floor, the plant and the DUT runtime loads nothing of ``hil`` or ``reports``."""
+    """Importing the shared floor, the plant and the DUT runtime loads nothing of ``hil`` or ``hil_reports``."""
     code = ("import sys; import hil_shared.bus, hil_shared.run_settings, plant_emulator.session, "
-            "dut_adapters.runtime; print(sorted({m.split('.')[0] for m in sys.modules} & {'hil', 'reports'}))")
+            "dut_adapters.runtime; print(sorted({m.split('.')[0] for m in sys.modules} & {'hil', 'hil_reports', 'reports'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT).stdout
     assert out.strip() == "[]"
+
+
+def test_no_source_imports_the_directory_name_reports():
+    """``reports/`` is installed as ``hil_reports``: ``import reports`` works only from inside a checkout."""
+    files = [f for f in sorted(ROOT.rglob("*.py")) if ".git" not in f.parts]
+    offences = sorted(f"{f.relative_to(ROOT).as_posix()} imports {name}" for f in files
+                      for name in _imports(f) if name.split(".")[0] == "reports")
+    assert offences == []
+
+
+def test_the_module_names_follow_the_package_dir_mapping():
+    assert _module_name(ROOT / "reports" / "rerun_view.py") == "hil_reports.rerun_view"
+    assert _module_name(ROOT / "reports" / "__init__.py") == "hil_reports"
+    assert _module_name(ROOT / "hil" / "cli" / "view.py") == "hil.cli.view"
+    assert "hil_reports.rerun_view" in _all_modules()

@@ -27,7 +27,7 @@ def _free_port() -> int:
 def test_live_view_streams_every_entity_of_the_recorded_rrd_to_a_rerun_server(tmp_path):
     import rerun as rr
 
-    from reports.rerun_view import make_rrd
+    from hil_reports.rerun_view import make_rrd
 
     owner = rr.RecordingStream("hil_test_server")  # an in-process rerun gRPC server on this host
     url = rr.serve_grpc(grpc_port=_free_port(), recording=owner)

@@ -44,6 +44,28 @@ def test_the_wheel_carries_every_data_file_and_the_entry_points(wheel):
     assert not any(n.startswith(("tests/", "test_campaigns/", "benchmarks/")) for n in names)
 
 
+def test_the_reports_directory_is_installed_as_hil_reports_only(wheel):
+    """A top-level ``reports`` in site-packages would collide with any other distribution's: none is installed."""
+    names = set(zipfile.ZipFile(wheel).namelist())
+    tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith((".dist-info", ".data"))}
+    assert tops == {"hil", "hil_shared", "plant_emulator", "dut_adapters", "hil_reports"}
+    sources = sorted(f.name for f in (ROOT / "reports").glob("*.py"))
+    assert sorted(n.split("/")[1] for n in names if n.startswith("hil_reports/") and n.endswith(".py")) == sources
+
+
+def test_the_wheel_holds_every_package_directory_of_the_tree(wheel):
+    """pyproject.toml lists the packages by hand (the package-dir mapping rules out discovery): none is left out."""
+    names = set(zipfile.ZipFile(wheel).namelist())
+    missing = []
+    for top, installed in (("hil", "hil"), ("hil_shared", "hil_shared"), ("plant_emulator", "plant_emulator"),
+                           ("dut_adapters", "dut_adapters"), ("reports", "hil_reports")):
+        for init in (ROOT / top).rglob("__init__.py"):
+            inside = init.relative_to(ROOT / top).as_posix()
+            if f"{installed}/{inside}" not in names:
+                missing.append(f"{top}/{inside}")
+    assert missing == []
+
+
 def test_an_installed_wheel_finds_its_data_outside_the_checkout(wheel, tmp_path):
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
@@ -54,7 +76,8 @@ def test_an_installed_wheel_finds_its_data_outside_the_checkout(wheel, tmp_path)
             "d = load_campaign_data(); assert str(d.path).startswith(sys.argv[1]), d.path; "
             "assert str(d.campaign_path).startswith(sys.argv[1]), d.campaign_path; "
             "assert len(d.cells) >= 10 and len(builtin_conditions()) >= 6; load_plant_params(); load_nominal_params(); "
-            "Protocol(); print('ok', hil.__file__)")
+            "Protocol(); import hil_reports; assert hil_reports.__file__.startswith(sys.argv[1]); "
+            "import importlib.util; assert importlib.util.find_spec('reports') is None; print('ok', hil.__file__)")
     # the wheel's directory first on the path, run from outside the checkout: the editable install is shadowed
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     p = subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(target)!r}); {code}",

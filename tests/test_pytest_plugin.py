@@ -10,7 +10,7 @@ import numpy  # noqa: F401
 import rerun  # noqa: F401
 
 import hil_shared.recording  # noqa: F401
-import reports.rerun_view  # noqa: F401
+import hil_reports.rerun_view  # noqa: F401
 
 pytest_plugins = ["pytester"]
 

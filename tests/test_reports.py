@@ -1,4 +1,4 @@
-"""reports.build_report / markdown_summary from a small synthetic campaign."""
+"""hil_reports.build_report / markdown_summary from a small synthetic campaign."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from plant_emulator.recording import RunRecorder
-from reports import build_report, markdown_summary
+from hil_reports import build_report, markdown_summary
 
 TRUTH = ("force_N", "p1_Pa", "p2_Pa", "x_p_m", "x_L_m")
 
@@ -176,7 +176,7 @@ def test_lockstep_campaign_draws_no_lateness_plot(tmp_path):
 def test_an_older_paper_table_reads_with_the_papers_figures_as_published(tmp_path):
     """Format /2 named the paper's figures paper_*; they load as published_*, and no paper_* is left to be
     read as ours (paper_max_force_error_N is the run's paper measurement now)."""
-    from reports.campaign_table import load_campaign
+    from hil_reports.campaign_table import load_campaign
 
     row = {"condition": "table2-1", "controller": "vl", "max_force_error_N": 150.0,
            "paper_max_force_error_N": 143.57, "paper_max_reduction_pct": 16.44}

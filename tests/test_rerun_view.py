@@ -1,4 +1,4 @@
-"""reports.rerun_view: .rrd made from a synthetic recording (checked with rerun's own CLI) and from a real
+"""hil_reports.rerun_view: .rrd made from a synthetic recording (checked with rerun's own CLI) and from a real
 lockstep run (read back with rerun's own reader, ``rerun.chunk.RrdReader``: every channel, its time range, its
 extremes, and the file's size per simulated second)."""
 
@@ -18,7 +18,7 @@ from hil_shared.errors import RecordingError
 from hil_shared.recording import read_recording
 from hil_shared.rundir import RunDir
 from plant_emulator.recording import RunRecorder
-from reports.rerun_view import ENVELOPE_STEPS, envelope_rows, make_rrd, pick_truth_columns, view
+from hil_reports.rerun_view import ENVELOPE_STEPS, envelope_rows, make_rrd, pick_truth_columns, view
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 N = 1500

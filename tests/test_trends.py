@@ -126,8 +126,8 @@ def test_bad_history_paths_are_config_errors(tmp_path, capsys):
 
 
 def test_trend_figures_count_sessions_in_whole_numbers_and_keep_a_long_title_inside(tmp_path):
-    from reports.run_plots import fitted_title, pyplot
-    from reports.trends_plots import draw_trends
+    from hil_reports.run_plots import fitted_title, pyplot
+    from hil_reports.trends_plots import draw_trends
 
     path = tmp_path / "history.sqlite"
     rng = random.Random(7)

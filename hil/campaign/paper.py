@@ -254,9 +254,9 @@ def _finish(cs: CampaignSettings, data, out: Path, runs, jobs: int, t0: float, s
     report_path = report_error = None
     if cs.report:
         try:
-            import reports
+            import hil_reports
 
-            report_path = Path(reports.build_report(table, out / "report", rrd=cs.rrd))
+            report_path = Path(hil_reports.build_report(table, out / "report", rrd=cs.rrd))
         except Exception as err:  # noqa: BLE001 - the table is written; a report failure is reported
             report_error = f"{type(err).__name__}: {err}"
             print(f"report not built: {report_error}", file=sys.stderr)

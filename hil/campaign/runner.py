@@ -289,7 +289,7 @@ def run_campaign_file(path: str | Path, cs: FileCampaignSettings | None = None, 
                                 document=document, wall_s=wall)
     if cs.report:
         try:
-            from reports.campaign_file import build_campaign_file_report
+            from hil_reports.campaign_file import build_campaign_file_report
 
             result.report_path = build_campaign_file_report(doc, out)
         except Exception as err:  # noqa: BLE001 - the document is written; a report failure is reported

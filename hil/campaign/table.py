@@ -21,7 +21,7 @@ import math
 from hil.campaign.data import PAPER_FIGURES, CampaignData, Threshold, UnreportedRule, band_text
 from hil.campaign.engine import CellRun
 from hil_shared.metrics import reduction_rate_pct
-from reports.tables import cell_verdict
+from hil_reports.tables import cell_verdict
 
 try:  # the paper-form / ours flag of a row (the registry of the reference controllers)
     from dut_adapters.reference.control import OUR_CONTROLLERS

@@ -57,7 +57,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil.cli.report import classify
-    from reports import diff as rd
+    from hil_reports import diff as rd
 
     ds = settings.load(DiffSettings, args=args, where="hil diff")
     (kind_a, a), (kind_b, b) = classify(Path(args.a)), classify(Path(args.b))
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         if png is not None:
             d.files["figure"] = str(png)
         if ds.overlay:
-            from reports.rerun_view import make_overlay_rrd
+            from hil_reports.rerun_view import make_overlay_rrd
 
             try:
                 d.files["overlay"] = str(make_overlay_rrd([("a", a), ("b", b)], out / "overlay.rrd"))

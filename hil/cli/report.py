@@ -1,12 +1,12 @@
 """``hil report PATH [-o DIR]``: the report of a run directory, a campaign directory or a ``paper_table.json``.
 
 * a campaign-file directory (or its ``campaign.json``): every cell, and the baseline
-  comparisons side by side (:func:`reports.campaign_file.build_campaign_file_report`);
+  comparisons side by side (:func:`hil_reports.campaign_file.build_campaign_file_report`);
 
 * a run directory (or its ``result.json``): the single-run page, ``RUN_DIR/report/``
-  by default (:func:`reports.run_report.build_run_report`);
+  by default (:func:`hil_reports.run_report.build_run_report`);
 * a campaign directory (or its ``paper_table.json``): the campaign page,
-  ``CAMPAIGN_DIR/report/`` by default (:func:`reports.html.build_report`).
+  ``CAMPAIGN_DIR/report/`` by default (:func:`hil_reports.html.build_report`).
 
 Anything else is a configuration error (exit 2) that says what the path is and
 what was expected; a document that is not what it claims (a list, a field of the
@@ -50,7 +50,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 def classify(path: Path) -> tuple[str, Path]:
     """``("run", run_dir)``, ``("campaign", paper table)`` or ``("matrix", campaign.json)`` for a path."""
     from hil.campaign.baseline import CAMPAIGN_DOCUMENT, CAMPAIGN_FORMAT
-    from reports.campaign_table import CAMPAIGN_TABLE
+    from hil_reports.campaign_table import CAMPAIGN_TABLE
 
     if not path.exists():
         raise ConfigError(f"{path}: no such file or directory")
@@ -89,20 +89,20 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"report output {out}: exists and is not a directory")
     if kind == "run":
-        from reports.run_report import build_run_report, load_result
+        from hil_reports.run_report import build_run_report, load_result
 
         res = load_result(target)  # a broken result.json is a config error before anything is written
         index = build_run_report(target, out, rrd=rs.rrd == "always" or (rs.rrd == "failed" and not res.passed),
                                  progress=lambda text: progress.line(f"hil report: {text}"))
     elif kind == "matrix":
-        from reports.campaign_file import build_campaign_file_report
+        from hil_reports.campaign_file import build_campaign_file_report
 
         doc, problem = read_json_bounded(target)
         if problem is not None or not isinstance(doc, dict):
             raise ConfigError(f"{target}: {problem or 'not a campaign document'}")
         index = build_campaign_file_report(doc, target.parent, out)
     else:
-        from reports import build_report
+        from hil_reports import build_report
 
         index = build_report(target, out, rrd=rs.rrd, progress=lambda text: progress.line(f"hil report: {text}"))
     print(f"report: {index}")

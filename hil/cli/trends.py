@@ -26,7 +26,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from hil.history import History, as_json, find_regressions, trends_markdown
     from hil_shared.rundir import write_json
-    from reports.trends_plots import trend_figure
+    from hil_reports.trends_plots import trend_figure
 
     ts = settings.load(TrendsSettings, args=args, where="hil trends")
     if not ts.history:

@@ -16,7 +16,7 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ConfigError(f"hil view: {run_dir} is not a directory")
-    from reports.rerun_view import view
+    from hil_reports.rerun_view import view
 
     view(run_dir)
     return 0
