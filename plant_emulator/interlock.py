@@ -20,10 +20,11 @@ The limits come from the rig's data, the plant file (``[interlock]`` and the cyl
 
 from __future__ import annotations
 
+from hil_shared.protocol import command_limit_V
 from plant_emulator.loop.records import Stop
 
-#: the drive command's full scale (eq. 5: +-10 V = +-i_max)
-DRIVE_LIMIT_V = 10.0
+#: the drive command's full scale (eq. 5: +-10 V = +-i_max; the DBC's CommandLimit)
+DRIVE_LIMIT_V = command_limit_V()
 TRIP = "rig_trip"
 
 

@@ -33,13 +33,14 @@ from hil_shared.conditions import Condition, condition_from_document, resolve_co
 from hil_shared.documents import EmulatorSpec, EmulatorSummary, EmulatorTiming, ForceError, SafeStop, Steps, versions
 from hil_shared.errors import ConfigError, HilError
 from hil_shared.faults import FaultSchedule, parse_faults
+from hil_shared.protocol import command_limit_V, command_resolution_V
 from hil_shared.run_settings import RunSettings
 
 __all__ = ["main", "prepare", "run", "spec_from_settings", "EXIT_OK", "EXIT_CONFIG", "EXIT_FAILED", "EXIT_INTERNAL"]
 
 EXIT_OK, EXIT_CONFIG, EXIT_FAILED, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
 #: command voltages at the actuators' limit (DBC DriveCmd/Valve1Cmd/Valve2Cmd: +-10 V in 2 mV steps)
-COMMAND_LIMIT_V, COMMAND_RESOLUTION_V = 10.0, 0.002
+COMMAND_LIMIT_V, COMMAND_RESOLUTION_V = command_limit_V(), command_resolution_V()
 #: realtime mode: smaller recording batches, so that the recorder never holds the loop long
 REALTIME_BATCH_S = 0.01
 PROG = "hil emulate"

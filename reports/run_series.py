@@ -19,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
+from hil_shared.protocol import command_limit_V
 from hil_shared.recording import Recording
 from reports.rerun_view import pick_truth_columns
 
-#: the command voltage at which the emulator saturates drive and valve commands (docs/protocol.md)
-COMMAND_LIMIT_V = 10.0
+#: the command voltage at which the emulator saturates drive and valve commands (the DBC's CommandLimit)
+COMMAND_LIMIT_V = command_limit_V()
 COMMANDS = ("drive_V", "valve1_V", "valve2_V")
 #: events that are the run's routine start and end, not worth a marker
 ROUTINE_EVENTS = frozenset({"finished", "dut_ready"})

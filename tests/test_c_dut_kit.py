@@ -112,6 +112,17 @@ def test_generated_headers_carry_the_declared_values_exactly(kit):
         assert f'"{s.flag}"' in options, s.name
 
 
+def test_the_c_command_limit_is_generated_from_the_dbc_not_hard_coded(kit):
+    defines = _defines(kit.include_dir / "hil_protocol.h")
+    msg = PROTO.message("DutCommand")
+    for name in ("DriveCmd", "Valve1Cmd", "Valve2Cmd"):
+        assert float(defines["HIL_COMMAND_LIMIT_MV"]) == float(msg.get_signal_by_name(name).dbc.attributes[
+            "CommandLimit"].value) == 10000.0, name
+    source = (KIT_DIR / "hil_dut.c").read_text()
+    assert "#define U_LIMIT_MV HIL_COMMAND_LIMIT_MV" in source
+    assert not re.search(r"\b10000(\.0)?\b", source), "hil_dut.c states the command limit itself"
+
+
 def test_help_lists_every_runtime_option_from_the_declarations(kit):
     proc = subprocess.run([str(kit.executable), "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0

@@ -191,3 +191,67 @@ def test_fast_path_matches_cantools_for_random_valid_inputs(name):
         raw[0] = frame_crc(proto._data_id[name], raw)
         got = proto.decode_raw(msg.frame_id, bytes(raw))
         assert got.signals == msg.decode(bytes(raw), decode_choices=False, scaling=True)
+
+
+# ---------------------------------------------------------------------------
+# the command limit: declared once, in the DBC
+
+
+def test_command_limit_is_the_dbc_command_limit_attribute_of_each_command_signal():
+    from hil_shared.protocol import COMMAND_SIGNALS, command_limit_mV, command_limit_V, command_resolution_V
+
+    msg = PROTO.message("DutCommand")
+    for name in COMMAND_SIGNALS:
+        sig = msg.get_signal_by_name(name)
+        declared_mV = float(sig.dbc.attributes["CommandLimit"].value)
+        assert declared_mV == command_limit_mV() == 10000.0, name
+        assert sig.unit == "mV" and sig.minimum <= -declared_mV and declared_mV <= sig.maximum, name
+        assert command_resolution_V() == sig.scale / 1000.0 == 0.002, name
+    assert command_limit_V() == 10.0
+
+
+def test_every_copy_of_the_command_limit_is_the_one_read_from_the_dbc():
+    from dut_adapters.launch import doubles
+    from dut_adapters.reference.control import base
+    from dut_adapters.runtime import node
+    from hil_shared.protocol import command_limit_mV, command_limit_V
+    from plant_emulator import interlock, session
+    from plant_emulator.model import equations
+
+    limit = command_limit_V()
+    assert (equations.U_FULL_SCALE_V, interlock.DRIVE_LIMIT_V, session.COMMAND_LIMIT_V, base.U_MAX_V,
+            doubles.U_MAX_V) == (limit,) * 5
+    assert node.U_LIMIT_MV == command_limit_mV()
+    assert node.command_mV(12.0) == command_limit_mV() and node.command_mV(-12.0) == -command_limit_mV()
+
+
+def _dbc_with(tmp_path, old: str, new: str):
+    from hil_shared.protocol.codec import DEFAULT_DBC
+
+    text = DEFAULT_DBC.read_text()
+    assert old in text
+    path = tmp_path / "edited.dbc"
+    path.write_text(text.replace(old, new))
+    return str(path)
+
+
+def test_a_dbc_whose_command_signals_disagree_or_lack_the_limit_is_refused(tmp_path):
+    from hil_shared.protocol import command_limit_V
+
+    disagree = _dbc_with(tmp_path, 'SG_ 256 Valve2Cmd 10000;', 'SG_ 256 Valve2Cmd 8000;')
+    with pytest.raises(ProtocolError, match="disagree on CommandLimit"):
+        command_limit_V(disagree)
+    (tmp_path / "b").mkdir()
+    missing = _dbc_with(tmp_path / "b", 'BA_ "CommandLimit" SG_ 256 DriveCmd 10000;\n', '')
+    with pytest.raises(ProtocolError, match="DriveCmd has no CommandLimit"):
+        command_limit_V(missing)
+    (tmp_path / "c").mkdir()
+    beyond = _dbc_with(tmp_path / "c", 'SG_ 256 DriveCmd 10000;', 'SG_ 256 DriveCmd 20000;')
+    with pytest.raises(ProtocolError, match="DriveCmd: CommandLimit 20000"):
+        command_limit_V(beyond)
+    (tmp_path / "d").mkdir()
+    lower = _dbc_with(tmp_path / "d", 'SG_ 256 DriveCmd 10000;\nBA_ "CommandLimit" SG_ 256 Valve1Cmd 10000;\n'
+                      'BA_ "CommandLimit" SG_ 256 Valve2Cmd 10000;',
+                      'SG_ 256 DriveCmd 8000;\nBA_ "CommandLimit" SG_ 256 Valve1Cmd 8000;\n'
+                      'BA_ "CommandLimit" SG_ 256 Valve2Cmd 8000;')
+    assert command_limit_V(lower) == 8.0

@@ -4,7 +4,7 @@ Nothing here is hand-copied into C.  At build time (:mod:`.build`) this module w
 
 * ``pcds.h`` / ``pcds.c`` -- the codec, by ``cantools generate_c_source`` from the run's DBC;
 * ``hil_protocol.h`` -- what the DBC says beyond cantools' output: each message's E2E data id
-  (``E2EDataId`` attribute), the runtime's receive/transmit message order, the value-table
+  (``E2EDataId`` attribute), the command limit (``CommandLimit`` attribute), the runtime's receive/transmit message order, the value-table
   names (heartbeat states, fault codes, plant states and reasons) for the report, the step
   and StepEcho moduli, the :class:`~hil_shared.protocol.e2e.FrameStats` fields, and a hash of the DBC
   so that a DUT can warn when the run's DBC is not the one it was built from;
@@ -86,6 +86,7 @@ def protocol_header(dbc: Path) -> str:
 
     from dut_adapters.runtime.node import RX_MESSAGES, TX_MESSAGES
     from hil_shared.protocol.codec import Protocol
+    from hil_shared.protocol import command_limit_mV
     from hil_shared.protocol.e2e import COUNTER_MODULO, FrameStats
 
     proto = Protocol(dbc)
@@ -99,7 +100,9 @@ def protocol_header(dbc: Path) -> str:
              f"#define HIL_DBC_BYTES {dbc.stat().st_size}u",
              f"#define HIL_COUNTER_MODULO {COUNTER_MODULO}u",
              f"#define HIL_STEP_MODULO {proto.modulo('ForceSetpoint', 'Step')}u",
-             f"#define HIL_STEP_ECHO_MODULO {proto.modulo('DutCommand', 'StepEcho')}u", "",
+             f"#define HIL_STEP_ECHO_MODULO {proto.modulo('DutCommand', 'StepEcho')}u",
+             "/* DutCommand's DriveCmd/Valve1Cmd/Valve2Cmd CommandLimit: the commands' +- full scale [mV] */",
+             f"#define HIL_COMMAND_LIMIT_MV {_c_double(command_limit_mV(str(dbc)))}", "",
              "/* the messages the DUT runtime counts, in its report's order (receive, then transmit) */",
              "enum hil_message {"]
     for i, name in enumerate(order):

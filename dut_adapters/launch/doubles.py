@@ -25,18 +25,21 @@ from dataclasses import dataclass
 from dut_adapters.runtime.firmware import Firmware, WireInputs
 from dut_adapters.runtime.node import DutNode
 from hil_shared import settings
+from hil_shared.protocol import command_limit_V
 from hil_shared.settings import setting
 
 D = ("dut",)
+#: the command limit of drive and valves [V] (the DBC's CommandLimit)
+U_MAX_V = command_limit_V()
 
 
 @dataclass(frozen=True)
 class DoubleOptions:
     """What the double does (commands) and how it misbehaves."""
 
-    drive: float = setting(0.0, "constant drive command", unit="V", min=-10.0, max=10.0, scopes=D)
-    valve1: float = setting(0.0, "constant valve 1 command", unit="V", min=-10.0, max=10.0, scopes=D)
-    valve2: float = setting(0.0, "constant valve 2 command", unit="V", min=-10.0, max=10.0, scopes=D)
+    drive: float = setting(0.0, "constant drive command", unit="V", min=-U_MAX_V, max=U_MAX_V, scopes=D)
+    valve1: float = setting(0.0, "constant valve 1 command", unit="V", min=-U_MAX_V, max=U_MAX_V, scopes=D)
+    valve2: float = setting(0.0, "constant valve 2 command", unit="V", min=-U_MAX_V, max=U_MAX_V, scopes=D)
     kp: float | None = setting(None, "proportional force loop on the drive instead of a constant drive",
                                unit="V/N", min=0.0, max=1.0, scopes=D)
     sensor_gain_mV_per_Pa: float = setting(4e-4, "the double's chamber pressure sensor gain (for kp)",
@@ -69,7 +72,7 @@ class ConstantFirmware(Firmware):
         drive = o.drive
         if o.kp is not None:
             force = (o.a1_m2 * w.p1_mV - o.a2_m2 * w.p2_mV) / o.sensor_gain_mV_per_Pa
-            drive = max(-10.0, min(10.0, o.kp * (w.force_ref_N - force)))
+            drive = max(-U_MAX_V, min(U_MAX_V, o.kp * (w.force_ref_N - force)))
         return drive, o.valve1, o.valve2
 
 

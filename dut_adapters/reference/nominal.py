@@ -24,6 +24,7 @@ from typing import Any, Mapping
 
 from hil_shared.config import Key, Schema
 from hil_shared.errors import ConfigError
+from dut_adapters.reference.control.base import U_MAX_V
 from dut_adapters.reference.control.linear_models import LinearParams
 
 DEFAULT_PATH = Path(__file__).with_name("nominal_params.toml")
@@ -106,7 +107,7 @@ KEYS = (
     Key("control.dob_align_hz", 150.0, "Hz",
         "pl+ / vlpl+ / fl+: low pass on the observer's command and speed inputs, equal to the shell's pressure "
         "filter so that all three arrive equally late (0: none)", min=0.0),
-    Key("control.u_max_V", 10.0, "V", "command saturation", min=_POS, max=10.0),
+    Key("control.u_max_V", U_MAX_V, "V", "command saturation", min=_POS, max=U_MAX_V),
 )
 
 SCHEMA = Schema("reference DUT nominal parameters", KEYS)

@@ -21,12 +21,13 @@ from dut_adapters.runtime.firmware import Firmware, WireInputs
 from dut_adapters.runtime.options import RuntimeOptions
 from dut_adapters.runtime.watchdog import Watchdog
 from hil_shared.protocol.codec import Protocol
+from hil_shared.protocol import command_limit_mV
 from hil_shared.protocol.e2e import BusMembers, CounterMonitor, FrameStats
 
 RX_MESSAGES = ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus")
 TX_MESSAGES = ("DutCommand", "DutHeartbeat")
 #: DutCommand carries commands within +-10 V at 2 mV resolution (DBC DriveCmd/Valve1Cmd/Valve2Cmd)
-U_LIMIT_MV = 10_000.0
+U_LIMIT_MV = command_limit_mV()
 MAX_TIMING_SAMPLES = 2_000_000
 
 

@@ -37,6 +37,7 @@ from numba import njit
 
 from plant_emulator.model.friction import bristle_rate, stribeck_level
 from plant_emulator.model.params import PlantParams
+from hil_shared.protocol import command_limit_V
 
 # --------------------------------------------------------------------------- flows
 #: Every volume flow of the model, m^3/s, positive in the direction "source -> sink" given here.
@@ -195,8 +196,8 @@ NP = len(PVEC_NAMES)
     P_SUPPLY_LAND, P_TANKREG,
 ) = range(NP)  # fmt: skip
 
-#: Full-scale command voltage of drive and valves (+-10 V).
-U_FULL_SCALE_V = 10.0
+#: Full-scale command voltage of drive and valves (+-10 V; the DBC's CommandLimit).
+U_FULL_SCALE_V = command_limit_V()
 
 
 def pack_params(params: PlantParams) -> np.ndarray:

@@ -18,7 +18,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the mutants' shared 
 
 from _mutant import MutantFirmware, main
 
-U_MAX_V = 10.0
+from hil_shared.protocol import command_limit_V
+
+#: the output register spans the command limit (the DBC's CommandLimit, +-10 V)
+U_MAX_V = command_limit_V()
 
 
 def wrap(u_V: float) -> float:

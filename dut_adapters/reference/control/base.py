@@ -10,7 +10,10 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
-U_MAX_V = 10.0
+from hil_shared.protocol import command_limit_V
+
+#: the command limit of drive and valves [V] (the DBC's CommandLimit: +-10 V)
+U_MAX_V = command_limit_V()
 
 
 @dataclass(frozen=True)

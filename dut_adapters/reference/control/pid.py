@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from .base import saturate
+from .base import U_MAX_V, saturate
 
 
 class PID:
@@ -27,7 +27,7 @@ class PID:
     """
 
     def __init__(self, kp: float, ki: float, kd: float, dt: float, *, d_filter_hz: float = 50.0,
-                 u_max: float = 10.0, aw_gain: float = 1.0) -> None:
+                 u_max: float = U_MAX_V, aw_gain: float = 1.0) -> None:
         self.kp, self.ki, self.kd, self.dt = float(kp), float(ki), float(kd), float(dt)
         self.u_max = float(u_max)
         self.aw_gain = float(aw_gain)
