@@ -11,8 +11,8 @@ import sys
 def _main() -> int:
     from hil.signals import interrupt_on_signals
 
-    interrupt_on_signals()
-    try:
+    try:  # a signal can land the moment its handler is in place, still inside interrupt_on_signals()
+        interrupt_on_signals()
         from hil.cli import main
 
         return main(None)

@@ -189,3 +189,17 @@ def test_sigterm_to_a_campaign_at_start_up_ends_130_with_a_table(tmp_path):
     if _run_dirs(out / "runs"):  # a campaign that started cells wrote its table
         rows = json.loads((out / "paper_table.json").read_text())["rows"]
         assert all(str(r.get("reason") or "").startswith(("operator_stop", "not_run")) for r in rows), rows
+
+
+def test_a_stop_that_lands_while_the_handlers_are_installed_ends_130(monkeypatch, capsys):
+    """The first SIGTERM can arrive the moment hil's handler is in place, before interrupt_on_signals() has
+    returned (seen once in CI at load 5: the process died by SIGINT, -2, instead of exiting 130)."""
+    import hil.__main__ as entry
+    import hil.signals
+
+    def installs_then_is_interrupted():
+        raise KeyboardInterrupt("SIGTERM")
+
+    monkeypatch.setattr(hil.signals, "interrupt_on_signals", installs_then_is_interrupted)
+    assert entry._main() == 130
+    assert "hil: interrupted" in capsys.readouterr().err
