@@ -165,8 +165,6 @@ class SchedWatch:
         #: after a stop for misses: how long a DUT thread runnable at the stopping tick stayed runnable and
         #: unrun (ns; None: not seen so)
         self.stop_unrun_ns: int | None = None
-        #: per step, how late its frames went out after its tick's planned time (given to :meth:`judge`)
-        self._send_late: np.ndarray | None = None
         self._dut_clock: int | None = None
         #: the wake-up canary on the DUT's CPUs (:mod:`plant_emulator.canary`), once the DUT is attached
         self.canary: WakeupCanary | None = None
@@ -346,7 +344,6 @@ class SchedWatch:
         tick n's planned time step n's frames went out (a tick that starts on time can still send late: the
         DUT then has that much less of its period, and the emulator was late all the same).
         """
-        self._send_late = send_late_ns
         stopping = stop_steps if stopping is None else stopping
         p = self.period_ns
         limit = HOST_WAIT_FRACTION * p
@@ -363,7 +360,7 @@ class SchedWatch:
             ec = _delta(self.emu_cpu, a, b)
             late = np.nanmax(lateness_ns[a:b + 1]) if b >= a else np.nan
             late = None if late != late else float(late)
-            sent_late = self._sent_late(n)
+            sent_late = _sent_late(send_late_ns, n)
             if sent_late is not None:
                 late = sent_late if late is None else max(late, sent_late)
             window = (b - a) * p
@@ -408,7 +405,7 @@ class SchedWatch:
             stop = {"steps": [steps[0], steps[-1]] if steps else [],
                     "host_misses": sum(1 for s in steps if s in host_steps),
                     "cause": "host" if any(s in host_steps for s in steps) else "dut"}
-            listed += [f for f in self._figures_of(steps, lateness_ns) if f["step"] not in
+            listed += [f for f in self._figures_of(steps, lateness_ns, send_late_ns) if f["step"] not in
                        {x["step"] for x in listed}]
         overruns, host_overruns = self._overruns(lateness_ns)
         return {
@@ -467,17 +464,10 @@ class SchedWatch:
             best = max(best, int((w_c - w[a]) - (t_c - t[b])))
         return max(best, 0)
 
-    def _figures_of(self, steps, lateness_ns) -> list[dict]:
+    def _figures_of(self, steps, lateness_ns, send_late_ns) -> list[dict]:
         """The figures of the stopping run's misses (so the summary always shows why the run stopped)."""
         return [f for f in self.judge(np.asarray(steps), lateness_ns, None, stopping=steps,
-                                      send_late_ns=self._send_late)["listed"]]
-
-    def _sent_late(self, n: int) -> int | None:
-        """How late step ``n``'s frames (and the step before's: its answer came in this window too) went out."""
-        sl = self._send_late
-        if sl is None or n >= len(sl):
-            return None
-        return int(max(sl[max(0, n - 1):n + 1]))
+                                      send_late_ns=send_late_ns)["listed"]]
 
 
 def _spread_over_episodes(host_steps: set, missed: list[int]) -> int:
@@ -494,6 +484,13 @@ def _spread_over_episodes(host_steps: set, missed: list[int]) -> int:
         if n is not None:
             episode.append(n)
     return total
+
+
+def _sent_late(send_late_ns: np.ndarray | None, n: int) -> int | None:
+    """How late step ``n``'s frames (and the step before's: its answer came in this window too) went out."""
+    if send_late_ns is None or n >= len(send_late_ns):
+        return None
+    return int(max(send_late_ns[max(0, n - 1):n + 1]))
 
 
 def _delta(series: np.ndarray, a: int, b: int) -> int | None:

@@ -62,12 +62,10 @@ class Realtime:
                     raise Stop("command_timeout", f"no DutCommand answering steps {n - misses + 1}..{n} "
                                                    f"({misses} periods >= command_timeout_periods = {limit})")
             self.out.final_commands_V = held
+            began = self.clock()
+            self.integrate(n, held)
             if watch is not None:  # the compiled plant step is fixed work: its wall time shows a slowed host
-                began = self.clock()
-                self.integrate(n, held)
                 watch.step_ns[n + 1] = self.clock() - began
-            else:
-                self.integrate(n, held)
             m = n + 1
             log.planned_ns[m] = planned - t0
             log.lateness_ns[m] = late
