@@ -76,8 +76,12 @@ def load_nominal(nominal_path: str | None = None, nominal_set: Mapping[str, Any]
 
 def run_cell(condition: str | Condition, controller: str, plant_set: Mapping[str, Any] | None = None,
              nominal=None, *, duration_s: float | None = None, period_s: float = 1e-3, comp_gain=None,
-             trace: bool = False, settle_s: float | None = None, seed: int | None = None) -> dict:
+             trace: bool = False, settle_s: float | None = None, seed: int | None = None,
+             truth: tuple[str, ...] = ()) -> dict:
     """Run one cell in-process; returns ``{"max_N", "mean_N", "rms_N", ...}`` (and arrays if ``trace``).
+
+    ``truth`` names plant truth channels (:attr:`Plant.TRUTH_NAMES`) to return as
+    arrays under ``stats["truth"]``, one sample per step before the step is taken.
 
     ``nominal`` is a :class:`~dut_adapters.reference.nominal.NominalParams`, a dict of
     overrides of the bundled nominal file, or None (the bundled file).  ``plant_set``
@@ -121,6 +125,8 @@ def run_cell(condition: str | Condition, controller: str, plant_set: Mapping[str
     A1, A2 = nominal["cylinder.A1"], nominal["cylinder.A2"]
     names = plant.TRUTH_NAMES
     i_p1, i_p2, i_xl = names.index("p1_Pa"), names.index("p2_Pa"), names.index("load_position_m")
+    truth_index = [names.index(name) for name in truth]
+    truth_log = np.empty((len(truth_index), n))
     for k in range(n):
         force[k] = plant.force_N
         s = plant.sensor_voltages()
@@ -137,6 +143,8 @@ def run_cell(condition: str | Condition, controller: str, plant_set: Mapping[str
                    A1 * to_pa(p1_mV) - A2 * to_pa(p2_mV))
             for key, value in zip(TRACE_KEYS, row):
                 log[key][k] = value
+        if truth_index:
+            truth_log[:, k] = plant.truth_vector()[truth_index]
         plant.step(d, v1, v2, float(x_ref[k]))
     stats = force_error_stats(t, F_ref, force, cond.settle_s)
     # the paper's figure: F from the sensor voltages (the rig's true calibration) through the paper's Butterworth
@@ -147,6 +155,9 @@ def run_cell(condition: str | Condition, controller: str, plant_set: Mapping[str
     stats.update(condition=cond.id, controller=controller, paper_max_N=paper["max_N"], paper_mean_N=paper["mean_N"])
     if trace:
         stats.update(t_s=t, force_ref_N=F_ref, force_N=force, **log)
+    if truth:
+        stats["truth"] = dict(zip(truth, truth_log))
+        stats["t_s"] = t
     return stats
 
 

@@ -16,6 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import calibrate  # noqa: E402
 import calibration_fit as fit  # noqa: E402
 import calibration_robustness as rob  # noqa: E402
+import torque_budget  # noqa: E402
 
 
 def test_run_cell_uses_the_dut_nominal_file_not_the_plant():
@@ -24,6 +25,18 @@ def test_run_cell_uses_the_dut_nominal_file_not_the_plant():
     assert a["max_N"] != b["max_N"]
     c = calibrate.run_cell("table2-1", "pl", {"mass.K": 4e6}, None, duration_s=1.5)  # the plant is otherwise
     assert c["max_N"] != a["max_N"]
+
+
+def test_the_pumps_load_torque_not_the_shafts_dynamics_takes_the_motor_torque_in_force_tracking():
+    """Why the printed PT (eq. 67, built on eq. 5 without a load torque) cannot take over the PID's work.
+
+    Eq. 4's balance on the plant's truth: the gear pump's D_p (p1 - p2) is about the whole
+    motor torque; J dw/dt + B w, all that an unloaded-motor feedforward supplies, is a few %.
+    """
+    b = torque_budget.torque_budget("table1-1", "pid", duration_s=2.5)
+    assert b["pump_load_Nm"] > 0.9 * b["motor_Nm"] > 0.0
+    assert b["unloaded_share"] < 0.1
+    assert b["friction_Nm"] < 0.2 * b["motor_Nm"]
 
 
 def test_cell_robustness_reports_the_worst_variant_beside_the_nominal():
