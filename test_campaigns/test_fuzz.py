@@ -20,13 +20,14 @@ Properties, on every draw (limits from ``[fuzz]`` in the campaign file, paper.to
   sensor's noise off (``sensors.xL_noise = 0`` for both runs): the compensators must then
   cost nothing, which still catches a compensator that acts without a disturbance.
 
-On the recalibrated plant this comparison is an open finding, not a passing property:
-hypothesis found a draw on the nominal plant where ``vlpl+`` is worse than PID (918.7
-against 772.9 N max, a large fast force with a small disturbance) and an in-band plant
-variant on which the paper-form PL oscillates at about 20 Hz (603 against 270 N). Both are
-pinned in ``COUNTEREXAMPLES`` as strict xfails (they turn red once the compensators hold
-there); the property itself runs as a non-strict xfail, so a nightly run still shows every
-new counterexample. The rig invariants are checked on every variant and must pass.
+Hypothesis found two draws where a compensator was worse than PID: an in-band plant variant (the
+softest oil of the band) on which the paper-form PL rang at about 25 Hz (603 against 270 N), and a
+large fast force with a small disturbance where ``vlpl+`` reached 918.7 against 772.9 N max. Both came
+from the compensators' 20 Hz filter passing the plant's force-path mode; with the filter at 10 Hz
+(docs/controllers.md, "Choosing the compensator filter") both hold, and they stay pinned in
+``COUNTEREXAMPLES`` as ordinary tests. The property itself still runs as a non-strict xfail until a
+nightly run's draws have shown it holds everywhere, so every new counterexample is still reported.
+The rig invariants are checked on every variant and must pass.
 
 Each example makes its own run directories (no rig state in fixtures; only the
 session's output root is shared).  A passing example's directory is deleted
@@ -172,9 +173,9 @@ def test_compensation_is_never_much_worse_than_pid(data, seed, controller, hil_o
     _check_not_much_worse(S.Draw(plant=plant, condition=condition, seed=seed), controller, hil_out, hil_executor)
 
 
-#: found by the fuzz campaign: an in-band plant variant (a soft, lightly damped valve and a light, heavily damped
-#: piston among 24 drawn values) on which the paper-form PL compensator breaks into a ~20 Hz oscillation at the
-#: disturbance's peak velocity: max / mean force error 603 / 147 N against PID's 270 / 109 N (seed 102)
+#: found by the fuzz campaign: an in-band plant variant (24 drawn values; the one that matters is the bulk modulus
+#: 0.816 GPa, near the band's soft end) on which the paper-form PL compensator, with its filter at 20 Hz, broke
+#: into a ~25 Hz oscillation: max / mean force error 603 / 147 N against PID's 270 / 109 N (seed 102)
 PL_COUNTEREXAMPLE_PLANT = {
     "check_valve.p_crack": 20000.0, "cylinder.C_im": 3.111e-13, "drive.Ki_i": 4379.0, "fluid.beta_e": 816200000.0,
     "loading.F_f": 45.08, "loading.F_s": 45.08, "mass.B_c": 313.7, "mass.B_p": 3553.0, "mass.F_s": 36.37,
@@ -186,8 +187,8 @@ PL_COUNTEREXAMPLE_PLANT = {
 
 #: the counterexamples hypothesis found: (controller, plant overrides, force and disturbance sines, seed)
 COUNTEREXAMPLES = {
-    # paper-form PL on an in-band plant variant: a ~20 Hz oscillation at the disturbance's peak velocity,
-    # max / mean 603 / 147 N against PID's 270 / 109 N
+    # paper-form PL on an in-band plant variant: with a 20 Hz filter a ~25 Hz oscillation,
+    # max / mean 603 / 147 N against PID's 270 / 109 N; 286 / 111 N with the 10 Hz filter
     "pl-on-a-plant-variant": ("pl", PL_COUNTEREXAMPLE_PLANT, (343.0, 1.971), (0.01175, 1.087), 102),
     # ours (observer + flow schedule) on the nominal plant, large fast force, small disturbance:
     # max 918.7 N against PID's 772.9 N
@@ -195,10 +196,8 @@ COUNTEREXAMPLES = {
 }
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="open: the compensator is worse than PID on this "
-                   "draw; the test turns red once it holds here")
 @pytest.mark.parametrize("name", sorted(COUNTEREXAMPLES))
-def test_a_found_counterexample_is_still_worse_than_pid(name, hil_out, hil_executor):
+def test_a_found_counterexample_is_no_longer_much_worse_than_pid(name, hil_out, hil_executor):
     controller, plant, (f_amp, f_hz), (d_amp, d_hz), seed = COUNTEREXAMPLES[name]
     condition = S.Condition(id="fuzz", force=S.Profile("sine", {"amplitude": f_amp, "frequency_Hz": f_hz}),
                             disturbance=S.Profile("sine", {"amplitude": d_amp, "frequency_Hz": d_hz}),

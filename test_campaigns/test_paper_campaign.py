@@ -166,19 +166,13 @@ def _assert_run_passed(cell, what: str) -> None:
 #: paper's force measurement (paper_*_force_error_N), lockstep, seed 0, each condition's own duration (in-process,
 #: the same figures): pinned, so a change that moves one out of its band fails its test.  The other asserted
 #: figures are outside today; their tests check that the campaign judges them so (red).  Measured there: 1 of 18
-#: paper figures inside (table2-2 VL+PL max 66.2 %).  Before the printed forms (round 4: pt with the load
-#: torque, vl with the leakage-only G_pc) these were 6 of 18: table1-2 PT 88.7 / 93.0 % (now 0.2 / 0.1 %),
-#: table2-1 VL max 20.4 % (now 43.4 %), table2-2 VL mean 27.3 % (now 1.6 %), table3-2 F+L max 44.6 % (now -3.8 %).
+#: paper figures inside (table2-2 VL+PL max 79.6 % with the 10 Hz compensator filter; 66.2 % with 20 Hz).  Before
+#: the printed forms (round 4: pt with the load torque, vl with the leakage-only G_pc) these were 6 of 18.
 PINNED_FIGURES: dict[tuple[str, str], tuple[str, ...]] = {("table2-2", "vlpl"): ("max",)}
-#: unreported cells within the rule (at most 10 % worse than PID) on that campaign: pinned likewise (21 of 26;
-#: table1-1 VL 12.5 % worse on the mean, table3-1 PL 31.5 % on the max, table3-1 VL+PL 10.6 % on the mean,
-#: table3-2 VL 20.7 % and VL+PL 12.3 % break it; round 4 had table1-1 VL and table3-2 VL inside)
-PINNED_RULE: set[tuple[str, str]] = {
-    ("table1-1", "pl"), ("table1-1", "vlpl"), ("table1-1", "fl"), ("table1-2", "vl"),
-    ("table1-2", "pl"), ("table1-2", "vlpl"), ("table1-2", "fl"), ("table2-1", "pt"), ("table2-1", "fl"),
-    ("table2-1", "pl+"), ("table2-1", "vlpl+"), ("table2-2", "pt"), ("table2-2", "fl"), ("table2-2", "pl+"),
-    ("table2-2", "vlpl+"), ("table3-1", "pt"), ("table3-1", "vl"), ("table3-1", "fl+"),
-    ("table3-2", "pt"), ("table3-2", "pl"), ("table3-2", "fl+")}
+#: unreported cells within the rule (at most 10 % worse than PID) on that campaign: every one of the 26 since the
+#: compensator filter is at 10 Hz (docs/controllers.md, "Choosing the compensator filter"), so all are pinned; with
+#: 20 Hz, 21 of 26 were (table1-1 VL, table3-1 PL and VL+PL, table3-2 VL and VL+PL broke it)
+PINNED_RULE: set[tuple[str, str]] = {c for c in CELLS if DATA.threshold(*c) is None and c[1] != DATA.baseline}
 
 
 def _inside(red, band) -> bool:

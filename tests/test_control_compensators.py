@@ -343,9 +343,10 @@ def test_pressure_refs_switch_at_equal_low_keep_both_refs_near_or_above_p_low():
     assert p1 == pytest.approx(pl) and p2 == pytest.approx(pl)
 
 
-def test_the_compensator_filter_cutoff_follows_from_the_position_sensor_noise(nominal):
+def test_the_compensator_filter_cutoff_is_inside_the_position_sensor_noise_bound(nominal):
     """docs/controllers.md: at control.comp_filter_hz the twice-differentiated position noise (10 um, 1 kHz) stays
-    below half the acceleration of the paper's smallest disturbance (8 mm at 1 Hz); at twice the cutoff it would not."""
+    below half the acceleration of the paper's smallest disturbance (8 mm at 1 Hz); noise alone allows about
+    20 Hz, and at 40 Hz the noise would exceed that acceleration."""
     sigma = 1.0 / nominal["sensors.position_gain_mV_per_m"]  # the sensor's 1 mV noise, in metres
     accel = 0.008 * (2 * math.pi * 1.0) ** 2
     rng = np.random.default_rng(0)
@@ -358,4 +359,30 @@ def test_the_compensator_filter_cutoff_follows_from_the_position_sensor_noise(no
 
     f_c = nominal["control.comp_filter_hz"]
     assert ratio(f_c) <= 0.5
-    assert ratio(2 * f_c) > 1.0
+    assert ratio(20.0) <= 0.5 < 1.0 < ratio(40.0)
+
+
+def test_the_compensator_filter_cutoff_keeps_pl_off_the_soft_oil_plants_force_path_mode(nominal):
+    """docs/controllers.md: with the softest oil of the plant band (0.8 GPa) a feedforward from x_L excites the
+    ~25 Hz force-path mode unless the filter attenuates it; at the nominal cutoff pl stays within the fuzz
+    allowance of PID on that plant, at twice the cutoff it does not."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import calibrate
+    from hil.campaign import load_campaign_data
+    from hil_shared.conditions import Condition, Profile
+
+    limits = load_campaign_data().fuzz
+    condition = Condition(id="soft-oil", force=Profile("sine", {"amplitude": 343.0, "frequency_Hz": 1.971}),
+                          disturbance=Profile("sine", {"amplitude": 0.01175, "frequency_Hz": 1.087}),
+                          duration_s=2.5, settle_s=1.0, ramp_s=0.5, description="soft oil", seed=102)
+    soft_oil = {"fluid.beta_e": 0.8e9}
+    f_c = nominal["control.comp_filter_hz"]
+    pid = calibrate.run_cell(condition, "pid", soft_oil)
+    at_cutoff = calibrate.run_cell(condition, "pl", soft_oil, {"control.comp_filter_hz": f_c})
+    at_twice = calibrate.run_cell(condition, "pl", soft_oil, {"control.comp_filter_hz": 2 * f_c})
+    assert at_cutoff["max_N"] <= limits.worst_allowed_N(pid["max_N"])
+    assert at_cutoff["mean_N"] <= limits.worst_allowed_N(pid["mean_N"])
+    assert at_twice["max_N"] > limits.worst_allowed_N(pid["max_N"])

@@ -95,7 +95,7 @@ KEYS = (
     Key("control.switch_at_equal_low", 0.0, "",
         "1: the chamber roles switch at F = (A1 - A2) p_low, where both chambers sit at p_low; 0: at F = 0",
         min=0.0, max=1.0),
-    Key("control.comp_filter_hz", 20.0, "Hz", "bandwidth of the compensators' filtered differentiators", min=_POS),
+    Key("control.comp_filter_hz", 10.0, "Hz", "bandwidth of the compensators' filtered differentiators", min=_POS),
     Key("control.comp_filter_zeta", 0.7071067811865476, "", "damping of the compensators' 2nd-order filter", min=_POS),
     Key("control.valve_flow_dp_floor_Pa", 3.3e6, "Pa",
         "vlpl+ / fl+: smallest pressure drop the valve flow scheduling assumes (bounds the gain near p_s or p_0)",
