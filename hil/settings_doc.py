@@ -12,7 +12,7 @@ def tables() -> str:
     from dut_adapters.runtime.options import RuntimeOptions
     from hil_shared import settings
     from hil.campaign.executors import ExecutorSettings
-    from hil.campaign.paper import CampaignSettings
+    from hil.campaign.paper_options import CampaignSettings
     from hil.campaign.runner import FileCampaignSettings
     from hil.cli.diff import DiffSettings
     from hil.cli.export import ExportSettings

@@ -155,7 +155,7 @@ def test_a_cell_run_in_the_campaign_equals_the_same_cell_run_alone(tmp_path):
     import hil
     from hil.campaign.data import load_campaign_data
     from hil.campaign.engine import run_cells
-    from hil.campaign.paper import make_cells
+    from hil.campaign.paper_matrix import make_cells
 
     patient = {"heartbeat_timeout_s": 5.0, "lockstep_timeout_s": 10.0}  # liveness only: a loaded machine is slow
     cs = CampaignSettings(out=str(tmp_path / "campaign"), conditions=("table1-2",), controllers=("vl",),

@@ -16,7 +16,7 @@ from hil_shared.bus import BusConfig
 from hil_shared.errors import ConfigError
 from hil.live_view import ViewSettings
 from hil.campaign.executors import ExecutorSettings
-from hil.campaign.paper import CampaignSettings
+from hil.campaign.paper_options import CampaignSettings
 from hil.campaign.runner import FileCampaignSettings
 from hil.cli.diff import DiffSettings
 from hil.cli.report import ReportSettings

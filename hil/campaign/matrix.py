@@ -37,6 +37,10 @@ class MatrixCell:
     version: str | None
     #: the campaign file's [baseline] relative limits (judged when a baseline is given)
     baseline_limits: tuple = ()
+    #: the engine's label of the cell (default: the key less the condition; a ``[paper]`` cell: the firmware)
+    label: str | None = None
+    #: index of the plant variant a ``[paper]`` cell reruns on (``--variants``; None: the nominal plant)
+    variant: int | None = None
 
     @property
     def key(self) -> str:
@@ -51,7 +55,8 @@ class MatrixCell:
     def spec(self) -> CellSpec:
         """The engine's cell: the condition, and the rest of the key as its label (progress lines)."""
         rest = "/".join(_seed_text(v) if k == "seed" else str(v) for k, v in self.labels.items() if k != "condition")
-        return CellSpec(condition=str(self.labels["condition"]), controller=rest, request=self.request)
+        return CellSpec(condition=str(self.labels["condition"]), controller=self.label or rest, request=self.request,
+                        variant=self.variant)
 
 
 def _seed_text(seed: Any) -> str:
@@ -114,22 +119,29 @@ def plant_variants(cf: CampaignFile) -> list[tuple[str, str | None, dict[str, An
 
 
 def expand(cf: CampaignFile, out: Path, *, bus: Any = None, versions: Mapping[str, str | None] | None = None,
-           dut_args: Sequence[str] = ()) -> list[MatrixCell]:
+           dut_args: Sequence[str] = (), overlay: Mapping[str, Any] | None = None) -> list[MatrixCell]:
     """Every cell of the file's matrix; ``versions`` (firmware name -> version) skips running ``version_cmd``.
 
     ``dut_args`` are appended to every external firmware's command (``hil campaign FILE -- ARGS``).
+    ``overlay`` (run settings by name) is set on every cell's run last: the options of ``hil campaign
+    paper`` (mode, duration, seed, plant overrides, limits, recording, output) that a ``[paper]`` file
+    leaves to the command line.  A ``[paper]`` file's firmware is named by its controller id, which the
+    run already calls it, so its runs get no ``dut_name``, and each cell's label is that id.
     """
+    paper = cf.paper is not None
     versions = dict(versions) if versions is not None else {f.name: resolve_version(f, cf.path.parent)
                                                             for f in cf.firmware}
     plants = plant_variants(cf)
     cells = []
     for fw in cf.firmware:
         if fw.cmd is not None:
-            dut = DutChoice(dut_cmd=placeholders(fw.cmd, cf.path.parent) + tuple(dut_args), dut_env=dict(fw.env), dut_adapter=fw.adapter,
-                            dut_name=fw.name, firmware_version=versions.get(fw.name))
+            dut = DutChoice(dut_cmd=placeholders(fw.cmd, cf.path.parent) + tuple(dut_args), dut_env=dict(fw.env),
+                            dut_adapter=fw.adapter, dut_name=None if paper else fw.name,
+                            firmware_version=versions.get(fw.name))
             ref = ReferenceOptions()
         else:
-            dut = DutChoice(controller=fw.controller, dut_name=fw.name, firmware_version=versions.get(fw.name))
+            dut = DutChoice(controller=fw.controller, dut_name=None if paper else fw.name,
+                            firmware_version=versions.get(fw.name))
             ref = ReferenceOptions(controller=fw.controller, nominal_set=dict(fw.nominal_set))
         for cond in fw.conditions or cf.conditions:
             for seed in cf.seeds:
@@ -139,7 +151,8 @@ def expand(cf: CampaignFile, out: Path, *, bus: Any = None, versions: Mapping[st
                                   "faults": fe.name}
                         lims = cf.limits_for(labels)
                         cell = MatrixCell(labels=labels, request=RunRequest(), firmware=fw,
-                                          version=versions.get(fw.name), baseline_limits=tuple(cf.baseline))
+                                          version=versions.get(fw.name), baseline_limits=tuple(cf.baseline),
+                                          label=fw.name if paper else None)
                         values: dict[str, Any] = dict(
                             condition=cond, conditions_file=cf.conditions_file, mode=cf.mode,
                             duration_s=cf.duration_s, seed=seed, plant_params=plant_file, plant_set=plant_set,
@@ -147,6 +160,7 @@ def expand(cf: CampaignFile, out: Path, *, bus: Any = None, versions: Mapping[st
                             record=cf.record, out=str(out / "cells" / cell.cell_id))
                         if bus is not None:
                             values["bus"] = bus
+                        values.update(overlay or {})
                         req = RunRequest(settings=RunSettings(**values), dut=dut, reference=ref)
                         cells.append(dataclasses.replace(cell, request=req))
     return cells

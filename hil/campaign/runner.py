@@ -12,6 +12,13 @@ comparisons, the run directory), prints the table, writes the HTML report
 Verdict, first match: ``error`` when a cell errored (nothing could be judged
 there), ``fail`` when a cell missed a limit or a baseline comparison, else
 ``pass``.  No cell is excused.
+
+A file with a ``[paper]`` table (``hil campaign paper`` is the shipped
+``paper_campaign.toml``) is expanded by the same :func:`~.matrix.expand`
+(:mod:`.paper_matrix`: the options of ``hil campaign paper`` select its cells) and
+run by the same :func:`execute`; its judgement is the paper's hook
+(:func:`hil.campaign.paper.judge`: reductions against its baseline firmware, bands,
+``paper_table.json``, the report, the history entry ``campaign paper``).
 """
 
 from __future__ import annotations
@@ -21,14 +28,14 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence, TextIO
+from typing import Any, Callable, Mapping, Sequence, TextIO
 
 from hil.campaign.baseline import (CAMPAIGN_DOCUMENT, CAMPAIGN_FORMAT, DEFAULT_RELATIVE, Baseline, Comparison,
                                    compare, failed_text, load_baseline, relative_limits)
 from hil.campaign.engine import CellRun, default_jobs, run_cells
 from hil.campaign.executors import ExecutorSettings, make_executor
 from hil.campaign.file import CampaignFile, RelativeLimit, load_campaign_file
-from hil.campaign.paper import CampaignSettings
+from hil.campaign.paper_options import CampaignSettings
 from hil.campaign.output import campaign_output
 from hil.campaign.matrix import MatrixCell, cpu_probe_s, estimate_wall_s, expand, plan_text
 from hil.history import TrendsSettings
@@ -249,33 +256,88 @@ def plan(path: str | Path, cs: FileCampaignSettings | None = None, probe_s: floa
     return text
 
 
-def run_campaign_file(path: str | Path, cs: FileCampaignSettings | None = None, *, stream: TextIO | None = None,
-                      progress: bool = True) -> FileCampaignResult:
-    """Run every cell of the campaign file into ``cs.out``; print the table; write campaign.json and the report."""
+def check_cells(cells: Sequence[MatrixCell]) -> None:
+    """Every cell's configuration checked (ConfigError naming the problem) before the first run starts."""
     from hil.spec import resolve
 
+    for c in cells:
+        resolve(c.request)
+
+
+def execute(cells: Sequence[MatrixCell], ex: Any, jobs: int, *, progress: bool,
+            banner: Callable[[str], str]) -> list[CellRun]:
+    """Run every cell (checked: :func:`check_cells`), ``jobs`` at a time on the executor ``ex`` names (its
+    executor settings); ``banner(executor)`` is the first progress line."""
+    with make_executor(ex, jobs) as executor:
+        if progress:
+            print(banner(executor.describe()), file=sys.stderr)
+        return run_cells([c.spec() for c in cells], progress=Progress(sys.stderr if progress else None),
+                         executor=executor)
+
+
+def run_paper_campaign(cs: CampaignSettings | None = None, *, stream: TextIO | None = None,
+                       progress: bool = True):
+    """Run a campaign file judged against the paper into ``cs.out`` (``cs.campaign_file``, default
+    ``$HIL_CAMPAIGN_FILE`` or the shipped ``paper_campaign.toml``): its cells as the options select them,
+    run as any campaign file's, judged by :func:`hil.campaign.paper.judge` (the table, paper_table.json,
+    the report, the history).  Returns a :class:`hil.campaign.paper.CampaignResult`."""
+    from hil.campaign.data import load_campaign_data
+    from hil.campaign.paper import judge
+    from hil.campaign.paper_matrix import paper_cells
+    from hil.campaign.stop import CampaignStop
+
+    cs = cs or CampaignSettings()
+    data = load_campaign_data(cs.campaign_file)
+    jobs = default_jobs(cs.mode) if cs.jobs is None else cs.jobs
+    out = campaign_output(cs.out, "paper", data.campaign_path or data.path)  # the file whose cells run
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"campaign output {str(cs.out)[:200]}: cannot be used: {err.strerror or err}") from None
+    stream = stream if stream is not None else sys.stdout
+    cells = paper_cells(cs, data, out)
+    check_cells(cells)
+    t0 = time.monotonic()
+    with CampaignStop():
+        runs = execute(cells, cs, jobs, progress=progress, banner=lambda ex: f"{len(cells)} cells on {ex}")
+        return judge(cs, data, out, runs, jobs, time.monotonic() - t0, stream)
+
+
+def paper_settings(cf: CampaignFile, cs: FileCampaignSettings) -> CampaignSettings:
+    """The options of ``hil campaign paper`` for a ``[paper]`` file run with those of ``hil campaign FILE``."""
+    given = [f"--{n.replace('_', '-')}" for n in ("baseline", "baseline_limit", "junit") if getattr(cs, n)]
+    if given or cs.dut_args:
+        raise ConfigError(f"{cf.path}: [paper]: judged against the paper's figures, not by limits and a baseline: "
+                          f"{', '.join(given) or '--'} do(es) not apply (hil campaign paper --help)")
+    return CampaignSettings(out=cs.out, campaign_file=str(cf.path), jobs=cs.jobs, report=cs.report, bus=cs.bus,
+                            executor=cs.executor, scheduler=cs.scheduler, dask_workers=cs.dask_workers,
+                            dask_transfer=cs.dask_transfer, history=cs.history)
+
+
+def run_campaign_file(path: str | Path, cs: FileCampaignSettings | None = None, *, stream: TextIO | None = None,
+                      progress: bool = True):
+    """Run every cell of the campaign file into ``cs.out``; print the table; write campaign.json and the report.
+
+    A ``[paper]`` file is judged against the paper (:func:`run_paper_campaign` with its default options:
+    a :class:`hil.campaign.paper.CampaignResult`); any other gives a :class:`FileCampaignResult`.
+    """
     cs = cs or FileCampaignSettings()
     stream = stream if stream is not None else sys.stdout
     cf = load_campaign_file(path)
     if cf.paper is not None:
-        raise ConfigError(f"{cf.path}: [paper]: judged against the paper's figures, it runs as the paper campaign "
-                          f"(hil campaign {cf.path}, or hil.campaign.run_paper_campaign with campaign_file)")
+        return run_paper_campaign(paper_settings(cf, cs), stream=stream, progress=progress)
     out = campaign_output(cs.out, cf.name, cf.path)  # another campaign's table there is refused
     base = load_baseline(cs.baseline) if cs.baseline else None  # a bad baseline is refused before anything runs
     rel = baseline_limits(cf, cs) if base is not None else ()
     cells = expand(cf, out, bus=cs.bus, dut_args=cs.dut_args)
-    for c in cells:  # every cell's configuration is checked before the first run starts
-        resolve(c.request)
     jobs = cs.jobs or cf.jobs or default_jobs(cf.mode)
+    check_cells(cells)
     out.mkdir(parents=True, exist_ok=True)
     probe = cpu_probe_s()
     t0 = time.monotonic()
-    with make_executor(cs, jobs) as executor:
-        if progress:
-            print(f"campaign {cf.name}: {len(cells)} cells on {executor.describe()}; estimate "
-                  f"{estimate_wall_s(cells, jobs, probe):.0f} s", file=sys.stderr)
-        runs = run_cells([c.spec() for c in cells], progress=Progress(sys.stderr if progress else None),
-                         executor=executor)
+    runs = execute(cells, cs, jobs, progress=progress,
+                   banner=lambda ex: f"campaign {cf.name}: {len(cells)} cells on {ex}; estimate "
+                                     f"{estimate_wall_s(cells, jobs, probe):.0f} s")
     wall = time.monotonic() - t0
     rows = [build_row(c, r, base, rel, out) for c, r in zip(cells, runs)]
     verdict = FileCampaignVerdict.of(rows, base.source if base is not None else None)

@@ -5,9 +5,10 @@ variants, fault schedules, mode and limits; its options are
 :class:`~hil.campaign.runner.FileCampaignSettings` (``--plan``, ``--baseline``,
 ``--junit`` ...).  ``paper`` is the shipped campaign file ``paper_campaign.toml``
 (or ``--campaign-file``), whose ``[paper]`` table judges its cells against the
-paper's figures; such a file runs with the options of
-:class:`~hil.campaign.paper.CampaignSettings` (the run options among them are the
-run's own declarations), and ``--plan`` prints its cells.  Arguments after ``--``
+paper's figures (:mod:`hil.campaign.paper`); such a file runs, by the same
+campaign-file runner, with the options of
+:class:`~hil.campaign.paper_options.CampaignSettings` (the run options among them are
+the run's own declarations), and ``--plan`` prints its cells.  Arguments after ``--``
 are appended to every external firmware's command.  The last line printed states
 the campaign's outcome and why.
 """
@@ -21,7 +22,7 @@ from hil_shared.errors import ConfigError
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from hil.campaign.paper import CampaignSettings
+    from hil.campaign.paper_options import CampaignSettings
     from hil.campaign.runner import FileCampaignSettings
 
     p.add_argument("campaign", metavar="FILE.toml|paper",
@@ -56,12 +57,10 @@ def _judged_against_the_paper(campaign: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.campaign.paper import CampaignSettings
-    from hil.campaign.runner import FileCampaignSettings, plan, run_campaign_file
+    from hil.campaign.paper_options import CampaignSettings
+    from hil.campaign.runner import FileCampaignSettings, plan, run_campaign_file, run_paper_campaign
 
     if _judged_against_the_paper(args.campaign):
-        from hil.campaign.paper import run_paper_campaign
-
         file_only = [f for f in _given(args, FileCampaignSettings, CampaignSettings) if f != "--plan"]
         if file_only or args.firmware_args:
             raise ConfigError(f"hil campaign {args.campaign}: {', '.join(file_only) or '--'} belong(s) to campaign "
@@ -90,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
 def _paper_plan(args: argparse.Namespace, cs) -> int:
     """``hil campaign paper --plan``: the cells of the paper campaign's file, as the file states them."""
     from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, ENV_CAMPAIGN_FILE
-    from hil.campaign.paper import CampaignSettings
+    from hil.campaign.paper_options import CampaignSettings
     from hil.campaign.runner import FileCampaignSettings, plan
 
     shaping = [f for f in _given(args, CampaignSettings, FileCampaignSettings) if f != "--campaign-file"]

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from hil_shared import settings
 from hil_shared.errors import ConfigError
-from hil.campaign.paper import CampaignSettings
+from hil.campaign.paper_options import CampaignSettings
 from hil_shared.run_settings import RunSettings
 from hil_shared.rundir import RunDir, read_json_bounded
 
