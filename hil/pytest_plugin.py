@@ -306,7 +306,9 @@ def hil_run_cell(request: pytest.FixtureRequest, hil_out: Path) -> Callable[...,
 
     Runs the cell (its firmware, condition, seed, plant, faults and limits, as ``hil campaign FILE`` would)
     under ``hil_out``; fails the test unless the run passes and, with ``--hil-baseline``, the campaign file's
-    ``[baseline]`` limits against the same cell of the baseline.  ``check=False`` returns it instead.
+    ``[baseline]`` limits against the same cell of the baseline; a cell of a ``[paper]`` file other than its
+    baseline is also judged against the paper (its reductions against the baseline's run of its condition,
+    run once per session).  ``check=False`` returns the run instead of failing (not judged against the paper).
     """
     item = request.node
 
@@ -322,9 +324,47 @@ def hil_run_cell(request: pytest.FixtureRequest, hil_out: Path) -> Callable[...,
         result = run_one(req, progress=False)
         _remember(item, result.run_dir)
         result = _judge(item, result, getattr(cell, "baseline_limits", None))
-        return _must_pass(result, cell.key) if check else result
+        if not check:
+            return result
+        _must_pass(result, cell.key)
+        if getattr(cell, "paper_file", None) is not None:
+            _judge_paper(item, cell, result, hil_out)
+        return result
 
     return run
+
+
+_PAPER_BASELINES = pytest.StashKey[dict]()   # (campaign file, baseline cell key) -> its RunResult
+
+
+def _judge_paper(item: pytest.Item, cell: Any, result: Any, hil_out: Path) -> None:
+    """A ``[paper]`` cell judged as ``hil campaign paper`` judges it (:func:`hil.campaign.paper.judge_cell`):
+    its reductions against the baseline's run of its condition (run once per session), against the band of the
+    figures file or its rule for cells the paper does not report; the test fails outside them."""
+    import dataclasses
+
+    from hil.campaign.data import load_campaign_data
+    from hil.campaign.engine import cell_from_result
+    from hil.campaign.paper import judge_cell
+    from hil.runner import run as run_one
+
+    base_cell = cell.paper_baseline
+    base = None
+    if base_cell is not None:
+        cache = item.config.stash.setdefault(_PAPER_BASELINES, {})
+        key = (str(cell.paper_file), base_cell.key)
+        if key not in cache:
+            req = dataclasses.replace(base_cell.request, settings=base_cell.request.settings.replace(
+                out=str(hil_out / "paper-baselines" / base_cell.cell_id)))
+            cache[key] = run_one(req, progress=False)
+            _remember(item, cache[key].run_dir)
+        base = cell_from_result(str(base_cell.labels["condition"]), base_cell.firmware.name, cache[key])
+    condition = str(cell.labels["condition"])
+    row = judge_cell(load_campaign_data(cell.paper_file), cell_from_result(condition, cell.firmware.name, result),
+                     base)
+    if row["passed"] is False:
+        pytest.fail(f"{cell.key}: against the paper ({row['judged_by']}): " + "; ".join(row["failures"]),
+                    pytrace=False)
 
 
 # -- reporting ------------------------------------------------------------------

@@ -16,6 +16,7 @@ from hil.campaign.examples import NIGHTLY
 from hil.campaign.file import load_campaign_file, parse_relative
 from hil.campaign.matrix import expand, plan_text, plant_variants
 from hil_shared.errors import ConfigError
+from paper_files import paper_file_text
 
 FW = str(Path(__file__).resolve().parent / "fw_scaled_pid.py")
 
@@ -320,28 +321,14 @@ def test_hil_campaign_paper_plan_prints_the_shipped_files_cells_and_runs_nothing
     assert "it takes no --conditions" in capsys.readouterr().err
 
 
-PAPER_FILE = """
-version = 1
-name = "mine"
-conditions = ["table2-1", "table2-2"]
-[paper]
-figures = "{figures}"
-baseline = "pid"
-[[firmware]]
-name = "pid"
-controller = "pid"
-[[firmware]]
-name = "pl"
-controller = "pl"
-conditions = ["table2-1"]
-"""
+#: the test's own [paper] file: pl on table2-1 only
+PAPER_FILE = paper_file_text(["table2-1", "table2-2"], {"pid": None, "pl": ["table2-1"]})
 
 
 def test_a_paper_campaign_file_of_your_own_gives_its_cells_and_the_figures_it_names(tmp_path):
     from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, load_campaign_data
 
-    figures = DEFAULT_CAMPAIGN_FILE.parent / "paper.toml"
-    data = load_campaign_data(write(tmp_path, PAPER_FILE.format(figures=figures)))
+    data = load_campaign_data(write(tmp_path, PAPER_FILE))
     assert data.matrix_cells() == [("table2-1", "pid"), ("table2-1", "pl"), ("table2-2", "pid")]
     assert data.threshold("table2-1", "pl").max_band == pytest.approx((47.32, 67.32))
 
@@ -357,7 +344,7 @@ def test_a_paper_campaign_file_of_your_own_gives_its_cells_and_the_figures_it_na
 def test_bad_paper_campaign_files_are_refused_naming_the_key(tmp_path, change, message):
     from hil.campaign.data import DEFAULT_CAMPAIGN_FILE, load_campaign_data
 
-    body = PAPER_FILE.format(figures=DEFAULT_CAMPAIGN_FILE.parent / "paper.toml")
+    body = PAPER_FILE
     assert change[0] in body
     with pytest.raises(ConfigError, match=message):
         load_campaign_data(write(tmp_path, body.replace(*change, 1)))
@@ -371,8 +358,46 @@ def test_the_figures_file_alone_is_refused_and_a_file_without_paper_is_not_the_p
         load_campaign_data(DEFAULT_CAMPAIGN_FILE.parent / "paper.toml")
     with pytest.raises(ConfigError, match="without \\[paper\\]"):
         load_campaign_data(NIGHTLY)
-    with pytest.raises(ConfigError, match="runs as the paper campaign"):
-        run_campaign_file(DEFAULT_CAMPAIGN_FILE)
+    from hil.campaign.runner import FileCampaignSettings
+
+    with pytest.raises(ConfigError, match="judged against the paper's figures, not by limits and a baseline: "
+                                          "--baseline, --junit do\\(es\\) not apply"):
+        run_campaign_file(DEFAULT_CAMPAIGN_FILE, FileCampaignSettings(out=str(tmp_path / "o"), baseline="x",
+                                                                      junit=str(tmp_path / "j.xml")))
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_paper_cell_is_the_campaign_file_expansion_with_the_paper_options_on_its_run(tmp_path):
+    """The paper campaign's cells come from the campaign-file expansion: the [paper] file's firmware and
+    conditions as the options select them, baseline first, every option of hil campaign paper on the run."""
+    from dut_adapters.reference.options import ReferenceOptions
+    from hil.campaign import CampaignSettings, load_campaign_data
+    from hil.campaign.paper_matrix import make_cells, paper_cells
+    from hil.spec import DutChoice
+    from hil_shared.run_settings import RunSettings
+
+    cs = CampaignSettings(conditions=("table2-2,table2-1",), controllers=("vlpl+", "vl"), seed=3,
+                          limit=("rms_force_error_N<=300",), plant_set={"fluid.beta_e": 1.0e9},
+                          nominal_set={"load.K": 4.0e6}, duration_s=1.5)
+    out = tmp_path / "campaign"
+    cells = paper_cells(cs, load_campaign_data(), out)
+    assert [c.key for c in cells] == [f"{f}/{c}/sdefault/nominal/none" for c in ("table2-2", "table2-1")
+                                      for f in ("pid", "vlpl+", "vl")]
+    specs = make_cells(cs, load_campaign_data(), out)
+    assert [(c.condition, c.controller, c.variant) for c in specs] == [
+        (c, f, None) for c in ("table2-2", "table2-1") for f in ("pid", "vlpl+", "vl")]
+    vl = next(c for c in cells if c.key == "vl/table2-1/sdefault/nominal/none").request
+    assert vl.settings == RunSettings(condition="table2-1", mode="lockstep", duration_s=1.5, seed=3,
+                                      plant_set={"fluid.beta_e": 1.0e9}, limit=("rms_force_error_N<=300",),
+                                      recording_profile="lean", out=str(out / "runs"))
+    assert vl.dut == DutChoice(controller="vl")  # no dut_name: the run calls it by its controller id
+    assert vl.reference == ReferenceOptions(controller="vl", nominal_set={"load.K": 4.0e6})
+    mine = paper_cells(CampaignSettings(conditions=("table2-1",), controllers=("pl",),
+                                        dut_cmd=("{python}", "fw.py", "--law", "{controller}")),
+                       load_campaign_data(), out)
+    assert [c.request.dut.dut_cmd for c in mine] == [(sys.executable, "fw.py", "--law", "pid"),
+                                                     (sys.executable, "fw.py", "--law", "pl")]
+    assert all(c.request.reference == ReferenceOptions() for c in mine)
 
 
 def test_a_firmware_entry_runs_on_the_conditions_it_names(tmp_path):

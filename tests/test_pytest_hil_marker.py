@@ -68,3 +68,41 @@ def test_campaign_cells_and_the_marker_become_test_items_with_measurements(pytes
     assert ok["hil_outcome"] == "pass" and float(ok["hil_max_force_error_N"]) > 0
     assert float(props["test_marked"]["hil_rms_force_error_N"]) <= 300
     assert props["test_marked_unchecked"]["hil_outcome"] == "fail"
+
+
+INNER_PAPER = '''
+import pytest
+from hil.testing import campaign_cells
+
+
+@pytest.mark.parametrize("cell", campaign_cells("paper_mini.toml"))
+def test_paper(cell, hil_run_cell):
+    hil_run_cell(cell)
+'''
+
+
+def test_a_paper_files_cell_is_judged_against_its_baseline_run_by_the_papers_rule(pytester):
+    """hil_run_cell on a [paper] cell runs the baseline of its condition too and judges the pair as
+    hil campaign paper does: vl on table1-1 (no paper figure) within 10 % of pid's max and mean error."""
+    import json
+
+    from paper_files import paper_file_text
+
+    # table1-1: the paper reports no vl there, so its rule judges vl
+    pytester.makefile(".toml", paper_mini=paper_file_text(["table1-1"], {"pid": None, "vl": None}, "paper-mini"))
+    pytester.makepyfile(test_paper=INNER_PAPER)
+    runs = pytester.path / "runs"
+    result = pytester.runpytest("--strict-markers", "-p", "no:cacheprovider", f"--hil-out={runs}", "-v", "-k", "vl")
+    found = sorted(runs.rglob("result.json"))
+    [pid_dir] = [p.parent for p in found if "paper-baselines" in p.parts]
+    [vl_dir] = [p.parent for p in found if "paper-baselines" not in p.parts]
+    errors = {d: {m["name"]: m["value"] for m in json.loads((d / "result.json").read_text())["measurements"]}
+              for d in (pid_dir, vl_dir)}
+    worse = [ix for ix in ("max", "mean") if errors[vl_dir][f"paper_{ix}_force_error_N"]
+             > errors[pid_dir][f"paper_{ix}_force_error_N"] * 1.10]
+    if worse:
+        result.assert_outcomes(failed=1, deselected=1)
+        result.stdout.fnmatch_lines([f"*vl/table1-1/sdefault/nominal/none: against the paper (rule): "
+                                     f"{worse[0]} force error * N is *% above pid's * N*"])
+    else:
+        result.assert_outcomes(passed=1, deselected=1)

@@ -41,6 +41,10 @@ class MatrixCell:
     label: str | None = None
     #: index of the plant variant a ``[paper]`` cell reruns on (``--variants``; None: the nominal plant)
     variant: int | None = None
+    #: a ``[paper]`` cell other than the baseline: the campaign file, and the baseline's cell of its condition
+    #: (its reductions are judged against that run: :func:`hil.campaign.paper.judge_cell`)
+    paper_file: Path | None = None
+    paper_baseline: "MatrixCell | None" = None
 
     @property
     def key(self) -> str:
@@ -163,7 +167,17 @@ def expand(cf: CampaignFile, out: Path, *, bus: Any = None, versions: Mapping[st
                         values.update(overlay or {})
                         req = RunRequest(settings=RunSettings(**values), dut=dut, reference=ref)
                         cells.append(dataclasses.replace(cell, request=req))
-    return cells
+    return _with_paper_baselines(cells, cf.path, cf.paper.baseline) if cf.paper is not None else cells
+
+
+def _with_paper_baselines(cells: Sequence[MatrixCell], path: Path, baseline: str) -> list[MatrixCell]:
+    """Every non-baseline cell of a ``[paper]`` file told the baseline's cell with its other labels."""
+    def rest(c: MatrixCell) -> tuple:
+        return tuple((k, v) for k, v in c.labels.items() if k != "firmware")
+
+    base = {rest(c): c for c in cells if c.firmware.name == baseline}
+    return [c if c.firmware.name == baseline
+            else dataclasses.replace(c, paper_file=path, paper_baseline=base.get(rest(c))) for c in cells]
 
 
 # -- the plan ----------------------------------------------------------------------------------

@@ -61,6 +61,12 @@ class CampaignResult:
         return code
 
 
+def judge_cell(data: CampaignData, cell: CellRun, base: CellRun | None) -> dict[str, Any]:
+    """One cell's row of the paper table, judged against the baseline's run of its condition: the row a
+    campaign of those two cells writes (``passed`` True or False; None where nothing judges the cell)."""
+    return build_rows([c for c in (base, cell) if c is not None], data)[-1]
+
+
 def judge(cs: CampaignSettings, data: CampaignData, out: Path, runs: Sequence[CellRun], jobs: int, wall: float,
           stream: TextIO) -> CampaignResult:
     """The cells that ran (also of a stopped campaign) judged against the paper: the table, the report, the history."""

@@ -130,5 +130,5 @@ def variant_cells(cs: CampaignSettings, data: CampaignData, cells: Sequence[Matr
         for i, plant in enumerate(plants):
             s = c.request.settings
             req = dataclasses.replace(c.request, settings=dataclasses.replace(s, plant_set={**plant, **s.plant_set}))
-            out.append(dataclasses.replace(c, request=req, variant=i))
+            out.append(dataclasses.replace(c, request=req, variant=i, paper_file=None, paper_baseline=None))
     return out
