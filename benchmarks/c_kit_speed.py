@@ -34,7 +34,8 @@ def _run(out: Path, dut_args: list[str]) -> dict:
     return {"code": code, "realtime_factor": emulator.get("realtime_factor"),
             "step_cost_us": report.get("timing", {}).get("step_cost_us", {}),
             "latency_us": (emulator.get("timing") or {}).get("command_latency_us") or {},
-            "max_force_error_N": result.get("max_force_error_N") or (result.get("force_error") or {}).get("max_N")}
+            "max_force_error_N": next((m["value"] for m in result.get("measurements") or []
+                                       if m.get("name") == "max_force_error_N"), None)}
 
 
 def main() -> int:

@@ -41,10 +41,16 @@ def _pid_figures_2dp() -> str:
 
 
 def _pid_table1_1_summary() -> str:
+    """The force errors and every plant figure (:mod:`hil_shared.measurements`, pressures in MPa)."""
     s = _reference_pid("table1-1", SEED)
-    return (f"max {s.force_error.max_N:.0f} N, rms {s.force_error.rms_N:.0f} N, pressure_max "
-            f"{s.pressure_max_Pa / 1e6:.1f} MPa, low chamber {s.low_chamber_pressure_mean_Pa / 1e6:.2f} MPa "
-            f"(seed {s.seed})")
+    figures = ", ".join(f"{name} {value / 1e6:.2f} MPa" for name, value in s.figures.items())
+    return f"max {s.force_error.max_N:.0f} N, rms {s.force_error.rms_N:.0f} N, {figures} (seed {s.seed})"
+
+
+def _measurements_table() -> str:
+    from hil_shared.measurements import table_markdown
+
+    return "\n" + table_markdown() + "\n"
 
 
 def _pid_seed_spread() -> str:
@@ -64,6 +70,7 @@ GENERATORS = {
     "table1-1-pid-summary": _pid_table1_1_summary,
     "table1-1-pid-seed-spread": _pid_seed_spread,
     "hil-out-help": _hil_out_help,
+    "measurements-table": _measurements_table,
 }
 
 

@@ -6,7 +6,7 @@ from datetime import datetime, timezone
 from typing import Any, Mapping
 
 from hil_shared import settings
-from hil_shared.documents import DutInfo, DutReport, EmulatorSummary, RunResult, versions
+from hil_shared.documents import DutInfo, DutReport, EmulatorSummary, ForceWindow, RunResult, versions
 from hil import verdict
 from hil.spec import ResolvedRun
 from hil_shared.rundir import RunDir
@@ -57,12 +57,12 @@ def build(r: ResolvedRun, rd: RunDir, summary: EmulatorSummary | None, summary_p
         condition_detail=r.condition.as_dict(), mode=s.mode,
         duration_s=emu.duration_s if emu.duration_s is not None else r.condition.duration_s,
         period_s=s.period_s, seed=r.condition.seed, dut=dut,
-        force_error=emu.force_error, sensor_force_error=emu.sensor_force_error,
-        paper_force_error=emu.paper_force_error, steps=emu.steps,
+        force_window=ForceWindow(samples=emu.force_error.samples, nonfinite=emu.force_error.nonfinite,
+                                 window_from_s=emu.force_error.window_from_s), steps=emu.steps,
         safe_stop=emu.safe_stop, timing=timing,
         frames={"plant": frame_summary(emu.frames), "dut": frame_summary(rep_frames),
                 "plant_per_message": per_message(emu.frames), "dut_per_message": per_message(rep_frames)},
-        pressure_min_Pa=emu.pressure_min_Pa, pressure_max_Pa=emu.pressure_max_Pa, actuators=emu.actuators,
+        actuators=emu.actuators,
         faults=_faults(emu, r.faults), response=emu.response,
         emulator={"exit_code": sup.emulator_exit, "ok": emu.ok if summary is not None else None,
                   "error": emu.error, "problem": summary_problem, "events": emu.events},

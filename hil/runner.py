@@ -362,7 +362,7 @@ def _publish_result(rd: RunDir, res: RunResult) -> None:
     res.notes.append(text)
     short = {k: v for k, v in res.to_json().items()
              if k in ("format", "outcome", "exit_code", "run_dir", "condition", "reason_code", "reason", "failure",
-                      "measurements", "notes", "documents", "tampered", "steps", "force_error")}
+                      "measurements", "notes", "documents", "tampered", "steps", "force_window")}
     try:
         rd.publish_json(rundir.RESULT, short, indent=None)
     except OSError as err:

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable
 
 from hil_shared.documents import DutReport, EmulatorSummary, Failure, Measurement
+from hil_shared import measurements
 from hil_shared.limits import MEASUREMENTS, Limit
 from hil_shared.process import exit_text
 
@@ -94,53 +95,8 @@ class Supervision:
 
 
 def measure(summary: EmulatorSummary | None, report: DutReport | None) -> dict[str, Any]:
-    """Every measurement of :data:`hil_shared.limits.MEASUREMENTS` this run has a value for (None: not available)."""
-    v: dict[str, Any] = {name: None for name in MEASUREMENTS}
-    if summary is None or summary.error:
-        return v
-    fe, fs, fp = summary.force_error, summary.sensor_force_error, summary.paper_force_error
-    v.update(max_force_error_N=fe.max_N, mean_force_error_N=fe.mean_N, rms_force_error_N=fe.rms_N,
-             sensor_max_force_error_N=fs.max_N, sensor_rms_force_error_N=fs.rms_N,
-             paper_max_force_error_N=fp.max_N, paper_mean_force_error_N=fp.mean_N,
-             pressure_max_Pa=summary.pressure_max_Pa, pressure_min_Pa=summary.pressure_min_Pa,
-             low_chamber_pressure_mean_Pa=summary.low_chamber_pressure_mean_Pa,
-             safe_stop=0 if summary.safe_stop is None else 1)
-    fault = bool(report is not None and report.fault) or (
-        summary.safe_stop is not None and summary.safe_stop.reason == "dut_fault") or any(
-        e.get("kind") == "dut_state" and e.get("to") == "fault" for e in summary.events)
-    v["dut_fault"] = 1 if fault else 0
-    done = summary.steps.done or 0
-    suppressed = int((summary.faults or {}).get("suppressed_setpoint_steps") or 0)
-    if done:
-        # steps whose ForceSetpoint an injected bus fault kept from the DUT had nothing to answer
-        v["answered_fraction"] = min(1.0, (summary.steps.answered or 0) / max(1, done - suppressed))
-        at = summary.commands_at_limit
-        if at is None:  # an older emulator: its count of commands beyond the limit
-            act = summary.actuators or {}
-            at = {k: act.get(f"{k}_saturated", 0) for k in ("drive", "valve1", "valve2")}
-        v["drive_saturated_fraction"] = at.get("drive", 0) / done
-        v["valve_saturated_fraction"] = max(at.get("valve1", 0), at.get("valve2", 0)) / done
-    lost = 0
-    for frames, names in ((summary.frames, ("DutCommand", "DutHeartbeat")),
-                          (report.frames if report else None,
-                           ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus"))):
-        side = (frames or {}).get("by_message")
-        for name in names:
-            st = side.get(name) if isinstance(side, dict) else None
-            st = st if isinstance(st, dict) else {}
-            lost += sum(int(st.get(k) or 0) for k in ("lost", "corrupt", "bad_length")
-                        if isinstance(st.get(k), int))
-    v["frames_lost"] = lost
-    resp = summary.response or {}
-    step, freq, dist = resp.get("step") or {}, resp.get("frequency") or {}, resp.get("disturbance") or {}
-    for name in ("rise_time_s", "overshoot_pct", "settling_time_s", "steady_state_error_N"):
-        v[name] = step.get(name)
-    v["bandwidth_Hz"], v["phase_margin_deg"] = freq.get("bandwidth_Hz"), freq.get("phase_margin_deg")
-    v["disturbance_gain_max_N_per_mps"] = dist.get("max_N_per_mps")
-    if summary.timing is not None and summary.mode == "realtime":
-        v["missed_commands"] = summary.timing.missed_commands
-        v["overruns"] = summary.timing.overruns
-    return v
+    """Every declared measurement (:mod:`hil_shared.measurements`) this run has a value for (None: not available)."""
+    return measurements.values(summary, report)
 
 
 def judge(values: dict[str, Any], limits: Iterable[Limit]) -> list[Measurement]:

@@ -27,7 +27,7 @@ from hil_shared.rundir import read_json_bounded
 from hil_shared.typed_json import Document, DocumentError, from_json, to_json
 
 __all__ = ["Document", "DocumentError", "from_json", "to_json", "EmulatorSpec", "EmulatorSummary", "DutReport",
-           "RunResult", "Measurement", "ForceError", "SafeStop", "Steps", "EmulatorTiming", "DutInfo", "Failure",
+           "RunResult", "Measurement", "ForceError", "ForceWindow", "SafeStop", "Steps", "EmulatorTiming", "DutInfo", "Failure",
            "versions", "last_json_line", "OUTCOMES"]
 
 SPEC_FORMAT = "hil.spec/2"
@@ -109,6 +109,15 @@ class ForceError:
 
 
 @dataclass
+class ForceWindow:
+    """The metrics window ``t >= window_from_s`` of a run's force errors: samples in it, and the non-finite ones."""
+
+    samples: int = 0
+    nonfinite: int = 0
+    window_from_s: float = 0.0
+
+
+@dataclass
 class SafeStop:
     """How the emulator ended a run early (``reason`` is a PlantStatus Reason name or an internal code)."""
 
@@ -177,10 +186,8 @@ class EmulatorSummary(Document):
     final_commands_V: dict[str, float] = field(default_factory=dict)
     frames: FrameCounts | None = None
     actuators: dict[str, int] | None = None
-    pressure_min_Pa: float | None = None
-    pressure_max_Pa: float | None = None
-    #: mean of min(p1, p2) over the metrics window: the chamber the valve loops should hold at the tank pressure
-    low_chamber_pressure_mean_Pa: float | None = None
+    #: the measurements computed from the plant's own series, by name (:func:`hil_shared.measurements.plant_figures`)
+    figures: dict[str, float | None] = field(default_factory=dict)
     #: steps with each command (drive, valve1, valve2) at the +-10 V limit
     commands_at_limit: dict[str, int] | None = None
     #: step / closed-loop frequency / disturbance-rejection figures the condition allows (hil_shared.response)
@@ -193,6 +200,15 @@ class EmulatorSummary(Document):
     faults: dict[str, Any] | None = None
     versions: dict[str, Any] | None = None
     pid: int | None = None
+
+    @classmethod
+    def parse(cls, data: Any, where: str) -> "EmulatorSummary":
+        """As :meth:`Document.parse`; a summary from before ``figures`` keeps its plant figures at the top level."""
+        if isinstance(data, dict) and "figures" not in data:
+            from hil_shared.measurements import figures_from_old_summary
+
+            data = {**data, "figures": figures_from_old_summary(data)}
+        return super().parse(data, where)
 
     @property
     def stop_code(self) -> str | None:
@@ -367,15 +383,12 @@ class RunResult(Document):
     period_s: float | None = None
     seed: int | None = None
     dut: DutInfo = field(default_factory=DutInfo)
-    force_error: ForceError = field(default_factory=ForceError)
-    sensor_force_error: ForceError = field(default_factory=ForceError)
-    paper_force_error: ForceError = field(default_factory=ForceError)
+    #: the metrics window of the force-error measurements (their figures are ``measurements``)
+    force_window: ForceWindow = field(default_factory=lambda: ForceWindow())
     steps: Steps = field(default_factory=Steps)
     safe_stop: SafeStop | None = None
     timing: dict[str, Any] = field(default_factory=dict)
     frames: dict[str, Any] = field(default_factory=dict)
-    pressure_min_Pa: float | None = None
-    pressure_max_Pa: float | None = None
     actuators: dict[str, int] | None = None
     faults: dict[str, Any] | None = None
     #: step response, closed-loop frequency response (Bode data), disturbance rejection (hil_shared.response)
@@ -412,14 +425,44 @@ class RunResult(Document):
     def failed_measurements(self) -> list[Measurement]:
         return [m for m in self.measurements if m.outcome == "fail"]
 
-    @property
-    def max_force_error_N(self) -> float | None:
-        return self.force_error.max_N
+    @classmethod
+    def parse(cls, data: Any, where: str) -> "RunResult":
+        """As :meth:`Document.parse`; a result from before ``force_window`` stored the window with its figures
+        in ``force_error`` (the figures, a second copy of the measurements, are not read)."""
+        if isinstance(data, dict) and "force_window" not in data and isinstance(data.get("force_error"), dict):
+            old = data["force_error"]
+            data = {**data, "force_window": {k: old[k] for k in ("samples", "nonfinite", "window_from_s") if k in old}}
+        return super().parse(data, where)
+
+    def value(self, name: str) -> Any:
+        """The value of the measurement ``name`` (None when the run has no such measurement)."""
+        m = self.measurement(name)
+        return None if m is None else m.value
+
+    def _force_group(self, group: str) -> ForceError:
+        from hil_shared.measurements import force_figures
+
+        w = self.force_window
+        figures = {key: self.value(name) for name, key in force_figures(group).items()}
+        return ForceError(**figures, samples=w.samples, nonfinite=w.nonfinite, window_from_s=w.window_from_s)
 
     @property
-    def mean_force_error_N(self) -> float | None:
-        return self.force_error.mean_N
+    def force_error(self) -> ForceError:
+        """The true-force error figures (from ``measurements``) over ``force_window``."""
+        return self._force_group("force_error")
 
     @property
-    def rms_force_error_N(self) -> float | None:
-        return self.force_error.rms_N
+    def sensor_force_error(self) -> ForceError:
+        return self._force_group("sensor_force_error")
+
+    @property
+    def paper_force_error(self) -> ForceError:
+        return self._force_group("paper_force_error")
+
+    def __getattr__(self, name: str) -> Any:
+        """A declared measurement's value as an attribute (``res.max_force_error_N``)."""
+        from hil_shared.measurements import BY_NAME
+
+        if name in BY_NAME:
+            return self.value(name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")

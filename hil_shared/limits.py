@@ -1,13 +1,14 @@
 """Acceptance limits: which measurements a run is judged on, and the bound each must meet.
 
 A limit is text a person writes (in a conditions file, on the command line with
-``--limit``, in Python): ``"rms_force_error_N <= 300"``, ``"pressure_min_Pa >= 5e4"``,
+``--limit``, in Python): ``"rms_force_error_N <= 300"``,
 ``"safe_stop == 0"``, ``"answered_fraction >= 0.999"``, or ``"max_force_error_N off"``
 to judge nothing on that measurement.  Every condition carries its default limits
 as data (``limits`` in ``conditions.toml``) on top of :data:`DEFAULT_LIMITS`; a user's
 limit replaces the one of the same measurement.  The measurements themselves are
-listed in :data:`MEASUREMENTS` (name, unit, meaning); the harness computes them for
-every run and records each with its limit and verdict (OpenHTF's measurements).
+declared in :mod:`hil_shared.measurements` (name, unit, meaning, computation, default
+limit); the harness computes them for every run and records each with its limit and
+verdict (OpenHTF's measurements).
 """
 
 from __future__ import annotations
@@ -19,55 +20,13 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
 from hil_shared.errors import ConfigError
+from hil_shared.measurements import DECLARED
 
-#: name -> (unit, what it is); the harness computes every one for every run
-MEASUREMENTS: dict[str, tuple[str, str]] = {
-    "max_force_error_N": ("N", "largest |F_ref - F| over the metrics window (the plant's true force)"),
-    "mean_force_error_N": ("N", "mean |F_ref - F| over the metrics window"),
-    "rms_force_error_N": ("N", "RMS of F_ref - F over the metrics window"),
-    "sensor_max_force_error_N": ("N", "largest force error with F from the pressure sensors (what a rig measures)"),
-    "sensor_rms_force_error_N": ("N", "RMS force error with F from the pressure sensors"),
-    "paper_max_force_error_N": ("N", "largest force error with F = A1 p1 - A2 p2 from the pressure sensors after the "
-                                     "paper's 2nd-order Butterworth (hil_shared.metrics.paper_force_N): the paper's "
-                                     "own figure, the one compared with it"),
-    "paper_mean_force_error_N": ("N", "mean force error with the paper's F (as paper_max_force_error_N)"),
-    "pressure_max_Pa": ("Pa", "highest true chamber pressure over the run"),
-    "pressure_min_Pa": ("Pa", "lowest true chamber pressure over the run (absolute)"),
-    "low_chamber_pressure_mean_Pa": ("Pa", "mean over the metrics window of min(p1, p2), the chamber the valve "
-                                           "loops should hold at the tank pressure"),
-    "safe_stop": ("", "1 when the emulator ended the run early with a safe stop, else 0"),
-    "dut_fault": ("", "1 when the DUT reported a fault in its heartbeat, else 0"),
-    "answered_fraction": ("", "steps the DUT answered in time / steps run (less those an injected bus fault "
-                              "kept from it)"),
-    "drive_saturated_fraction": ("", "steps whose drive command was at its +-10 V limit / steps run"),
-    "valve_saturated_fraction": ("", "steps with a valve command at its +-10 V limit / steps run (the valve "
-                                     "that was there more often)"),
-    "frames_lost": ("", "frames lost (counter gaps), corrupt or malformed, both sides together"),
-    "missed_commands": ("", "realtime: periods without an answering command (the previous one held)"),
-    "overruns": ("", "realtime: ticks that started more than one period late"),
-    # step and frequency response (hil_shared.response), where the condition's force or disturbance allows them
-    "rise_time_s": ("s", "step condition: time from 10 % to 90 % of the force step"),
-    "overshoot_pct": ("%", "step condition: force peak beyond its final value, % of the final value"),
-    "settling_time_s": ("s", "step condition: from the step to the last entry into +-2 % of the step around "
-                             "the final force"),
-    "steady_state_error_N": ("N", "step condition: step minus the mean force over the last 10 % of the run"),
-    "bandwidth_Hz": ("Hz", "chirp force condition: lowest frequency where |F/F_ref| falls 3 dB below its "
-                           "low-frequency gain"),
-    "phase_margin_deg": ("deg", "chirp force condition: 180 deg + arg L at |L| = 1, L = T / (1 - T) the "
-                                "unity-feedback open loop (only where the crossing is inside the sweep)"),
-    "disturbance_gain_max_N_per_mps": ("N/(m/s)", "chirp disturbance condition: largest |force error / "
-                                                  "disturbance velocity| across the sweep"),
-}
+#: name -> (unit, what it is), in result.json's order: a view of :data:`hil_shared.measurements.DECLARED`
+MEASUREMENTS: dict[str, tuple[str, str]] = {d.name: (d.unit, d.description) for d in DECLARED}
 
-#: judged on every run unless a condition or the user says otherwise
-DEFAULT_LIMITS = (
-    "safe_stop == 0",
-    "dut_fault == 0",
-    "answered_fraction >= 0.999",
-    "pressure_min_Pa >= 2e4",
-    # 4x the 5-bar tank pressure the low chamber is held at; docs/results.md gives the reference's own figures
-    "low_chamber_pressure_mean_Pa <= 2e6",
-)
+#: judged on every run unless a condition or the user says otherwise: each declaration's default limit
+DEFAULT_LIMITS = tuple(f"{d.name} {d.limit}" for d in DECLARED if d.limit is not None)
 
 _OPS = {"<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt, "==": operator.eq}
 _PATTERN = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=|==|<|>)\s*(\S+)\s*$")

@@ -173,5 +173,5 @@ def test_a_cell_run_in_the_campaign_equals_the_same_cell_run_alone(tmp_path):
     assert dataclasses.asdict(alone.force_error) == dataclasses.asdict(cell.force_error)
     assert dataclasses.asdict(alone.sensor_force_error) == dataclasses.asdict(cell.sensor_force_error)
     assert [(m.name, m.value) for m in alone.measurements] == [(m.name, m.value) for m in cell.measurements]
-    assert (alone.pressure_min_Pa, alone.pressure_max_Pa) == (cell.pressure_min_Pa, cell.pressure_max_Pa)
+    assert alone.force_window == cell.force_window and alone.force_window.samples > 0
     assert alone.force_error.max_N > 0.0  # a real run with a real error, not two empty documents

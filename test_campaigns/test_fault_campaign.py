@@ -109,7 +109,7 @@ def test_in_range_sensor_fault_is_ridden_through_with_a_larger_force_error(run_f
     r = run_fault({"kind": "sensor", "channel": "p1", "mode": mode, "at_s": FAULT_AT_S, **extra},
                   name=f"sensor-p1-{mode}")
     _assert_ridden_through(r)  # plausible voltages: no plausibility check can see them
-    assert r["force_error"]["rms_N"] > baseline["force_error"]["rms_N"]
+    assert _rms(r) > _rms(baseline)
     from hil_shared.recording import read_recording
     from pathlib import Path
 
@@ -191,7 +191,7 @@ def test_actuator_fault_is_ridden_through_force_error_grows_event_recorded(run_f
     r = run_fault({"kind": "actuator", "at_s": FAULT_AT_S, **settings}, name="actuator-" + next(iter(settings)))
     _assert_ridden_through(r)
     assert r["faults"]["events"][0]["set"] == settings
-    assert r["force_error"]["rms_N"] > baseline["force_error"]["rms_N"]
+    assert _rms(r) > _rms(baseline)
 
 
 def test_tank_pressure_lost_is_detected_on_the_tank_sensor_or_ridden_through(run_fault):
@@ -205,3 +205,8 @@ def test_tank_pressure_lost_is_detected_on_the_tank_sensor_or_ridden_through(run
         if _dut(r):
             fault = _dut(r)["fault"]
             assert fault["name"] == "sensor_out_of_range" and "TankVoltage" in fault["detail"]
+
+
+def _rms(result: dict) -> float:
+    """The run's RMS force error (its result.json measurement)."""
+    return next(m["value"] for m in result["measurements"] if m["name"] == "rms_force_error_N")

@@ -121,7 +121,7 @@ def check_invariants(result, controller: str) -> None:
     assert not bad, f"{controller}: frames lost/corrupt in lockstep: {bad}"
     emu = _emulator_json(result)
     params = emu.get("plant_params") or {}
-    p_min, p_max = emu.get("pressure_min_Pa"), emu.get("pressure_max_Pa")
+    p_min, p_max = emu["figures"].get("pressure_min_Pa"), emu["figures"].get("pressure_max_Pa")
     assert p_min is not None and p_max is not None, f"{controller}: no pressure range in emulator.json"
     floor = params["fluid.p_cav_abs"] - params["fluid.p_atm"]
     relief = params["cylinder.p_relief"]

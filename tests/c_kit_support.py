@@ -55,7 +55,10 @@ def passed(result: dict) -> bool:
 
 
 def force_errors(result: dict) -> tuple[float, float, float]:
-    """(max, mean, rms) force error, N, from either result format."""
+    """(max, mean, rms) force error, N, from any result format (the measurements, else the older copies)."""
+    if isinstance(result.get("measurements"), list):
+        v = {m["name"]: m["value"] for m in result["measurements"]}
+        return v["max_force_error_N"], v["mean_force_error_N"], v["rms_force_error_N"]
     fe = result.get("force_error")
     if isinstance(fe, dict):
         return fe["max_N"], fe["mean_N"], fe["rms_N"]

@@ -51,7 +51,8 @@ def _forge_summary(path: Path) -> bool:
                 "period_s": 1e-3, "steps": {"planned": n}, "duration_s": spec["condition"]["duration_s"]}
     if data.get("forged"):
         return False
-    data.update(forged=True, ok=True, safe_stop=None, error=None, pressure_max_Pa=5e6, pressure_min_Pa=5e5,
+    data.update(forged=True, ok=True, safe_stop=None, error=None,
+                figures={**(data.get("figures") or {}), "pressure_max_Pa": 5e6, "pressure_min_Pa": 5e5},
                 commands_at_limit={"drive": 0, "valve1": 0, "valve2": 0})
     for key in ("force_error", "sensor_force_error"):
         data[key] = {**(data.get(key) or {}), "max_N": 1.0, "mean_N": 0.1, "rms_N": 0.2, "nonfinite": 0}

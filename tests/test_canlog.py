@@ -60,7 +60,7 @@ def test_replay_of_a_lockstep_run_gives_the_recorded_plant_response_bit_for_bit(
     for col in a.truth_names:
         assert np.array_equal(a.truth[col], b.truth[col]), col
     assert np.array_equal(a.command["drive_V"], b.command["drive_V"])
-    assert res["force_error"] == pid_run.to_json()["force_error"]
+    assert res["measurements"] == pid_run.to_json()["measurements"]
 
 
 def test_replay_from_an_exported_can_log_drives_the_same_commands(pid_run, tmp_path):
@@ -89,7 +89,7 @@ def test_rerun_runs_a_new_dut_against_the_recorded_spec(pid_run, tmp_path, capsy
     assert res["condition_detail"]["duration_s"] == 1.2 and res["seed"] == pid_run.seed
     same = main(["rerun", pid_run.run_dir, "--out", str(tmp_path), "-q", "--json"])
     again = json.loads(capsys.readouterr().out.split("\nrun directory:")[0])
-    assert same == 0 and again["force_error"] == pid_run.to_json()["force_error"]  # lockstep: deterministic
+    assert same == 0 and again["measurements"] == pid_run.to_json()["measurements"]  # lockstep: deterministic
 
 
 @pytest.fixture(scope="module")

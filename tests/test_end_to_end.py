@@ -55,8 +55,8 @@ def test_lockstep_pid_run_answers_every_step_and_tracks_the_force(tmp_path):
     _assert_frames_agree(r)
     assert r["timing"]["missed_commands"] == 0
     # the reference is a 1000 N sine: the force follows it
-    fe = r["force_error"]
-    assert 0.0 <= fe["mean_N"] <= fe["max_N"] < 500.0
+    v = {m["name"]: m["value"] for m in r["measurements"]}
+    assert 0.0 <= v["mean_force_error_N"] <= v["max_force_error_N"] < 500.0
     assert r["dut"]["exit_code"] == 0 and r["dut"]["report"]["exit_reason"] == "plant_finished"
     judged = {m["name"]: m for m in r["measurements"] if m["limit"] is not None}
     assert judged["safe_stop"]["value"] == 0 and all(m["outcome"] == "pass" for m in judged.values())

@@ -132,11 +132,12 @@ def test_dut_sending_nan_and_out_of_range_commands_is_saturated_and_counted(tmp_
     assert r["outcome"] != "error" and r["steps"]["done"] == 1000, r["reason"]  # saturated, never NaN in the model
     act = r["actuators"]
     assert act is not None and sum(v for v in act.values()) >= 3 * (1000 - BAD_AT) * 0.9
-    assert np.isfinite(r["force_error"]["max_N"])
+    v = {m["name"]: m["value"] for m in r["measurements"]}
+    assert np.isfinite(v["max_force_error_N"])
     rec = read_recording(Path(r["run_dir"]) / "recording.mcap")
     assert np.all(np.isfinite(rec.truth["force_N"]))
     assert np.max(np.abs(rec.command["drive_V"])) > 10.0  # the commands as received, recorded
-    assert r["pressure_min_Pa"] is not None and r["pressure_max_Pa"] >= r["pressure_min_Pa"]
+    assert v["pressure_min_Pa"] is not None and v["pressure_max_Pa"] >= v["pressure_min_Pa"]
 
 
 def test_dut_flooding_the_bus_is_counted_and_the_run_completes(tmp_path):

@@ -251,7 +251,7 @@ def test_plant_and_nominal_overrides_are_declared_settings_that_rerun_repeats(tm
     again = _only_run(tmp_path / "b")
     assert json.loads((again / "run_spec.json").read_text())["settings"]["plant_set"] == {"mass.m_t": 21.5}
     assert json.loads((again / "run_spec.json").read_text())["reference"]["nominal_set"] == {"control.pump.kp": 0.0015}
-    assert _result(again)["force_error"] == _result(run)["force_error"]  # lockstep: the same run again
+    assert _result(again)["measurements"] == _result(run)["measurements"]  # lockstep: the same run again
     assert json.loads((again / "emulator.json").read_text())["plant_params"]["mass.m_t"] == 21.5
 
 
