@@ -460,7 +460,7 @@ class RunResult(Document):
         return self._force_group("paper_force_error")
 
     def __getattr__(self, name: str) -> Any:
-        """A declared measurement's value as an attribute (``res.max_force_error_N``)."""
+        """A declared measurement's value as an attribute (``res.NAME``, :mod:`hil_shared.measurements`)."""
         from hil_shared.measurements import BY_NAME
 
         if name in BY_NAME:

@@ -1,9 +1,8 @@
 """Acceptance limits: which measurements a run is judged on, and the bound each must meet.
 
 A limit is text a person writes (in a conditions file, on the command line with
-``--limit``, in Python): ``"rms_force_error_N <= 300"``,
-``"safe_stop == 0"``, ``"answered_fraction >= 0.999"``, or ``"max_force_error_N off"``
-to judge nothing on that measurement.  Every condition carries its default limits
+``--limit``, in Python): ``NAME OP NUMBER`` (:data:`~hil_shared.measurements.EXAMPLE_LIMIT`),
+or ``NAME off`` to judge nothing on that measurement.  Every condition carries its default limits
 as data (``limits`` in ``conditions.toml``) on top of :data:`DEFAULT_LIMITS`; a user's
 limit replaces the one of the same measurement.  The measurements themselves are
 declared in :mod:`hil_shared.measurements` (name, unit, meaning, computation, default
@@ -20,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
 from hil_shared.errors import ConfigError
-from hil_shared.measurements import DECLARED
+from hil_shared.measurements import DECLARED, EXAMPLE_LIMIT
 
 #: name -> (unit, what it is), in result.json's order: a view of :data:`hil_shared.measurements.DECLARED`
 MEASUREMENTS: dict[str, tuple[str, str]] = {d.name: (d.unit, d.description) for d in DECLARED}
@@ -61,16 +60,16 @@ class Limit:
 
 
 def parse_limit(text: str, where: str = "limit") -> Limit:
-    """``"rms_force_error_N<=300"`` -> Limit; ConfigError naming the text and what is allowed."""
+    """Limit text (``NAME OP NUMBER``, ``NAME off``) -> Limit; ConfigError naming the text and what is allowed."""
     if not isinstance(text, str):
-        raise ConfigError(f"{where}: {text!r} is not a limit; expected text like 'rms_force_error_N <= 300'")
+        raise ConfigError(f"{where}: {text!r} is not a limit; expected text like '{EXAMPLE_LIMIT}'")
     m = _OFF.match(text)
     if m:
         return Limit(_known(m.group(1), where), None)
     m = _PATTERN.match(text)
     if not m:
         raise ConfigError(f"{where}: {text!r} is not a limit; expected NAME OP NUMBER (OP one of "
-                          f"{', '.join(_OPS)}) or 'NAME off', e.g. 'rms_force_error_N <= 300'")
+                          f"{', '.join(_OPS)}) or 'NAME off', e.g. '{EXAMPLE_LIMIT}'")
     name, op, raw = m.groups()
     try:
         value = float(raw)
@@ -92,7 +91,7 @@ def parse_limits(texts: Iterable[str], where: str) -> tuple[Limit, ...]:
 
 
 def limits_from_table(table: Any, where: str) -> tuple[Limit, ...]:
-    """A conditions file's ``limits`` entry: ``{rms_force_error_N = "<= 300", ...}`` or a list of limit texts."""
+    """A conditions file's ``limits`` entry: ``{NAME = "<= 300", ...}`` or a list of limit texts."""
     if isinstance(table, Mapping):
         out = []
         for name, rhs in table.items():

@@ -23,22 +23,23 @@ the emulator), ``summary`` (figures and counters the emulator summary already ho
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
-import numpy as np
-
-from hil_shared import metrics
+if TYPE_CHECKING:
+    import numpy as np
 
 SOURCES = ("plant", "summary", "frames", "dut_report")
+#: how a limit is written, for help texts and error messages
+EXAMPLE_LIMIT = "rms_force_error_N <= 300"
 
 
 @dataclass(frozen=True)
 class PlantSeries:
     """What a ``plant`` figure is computed from: the steps run (``k`` of them) and the metrics window."""
 
-    t_s: np.ndarray
-    p1_Pa: np.ndarray
-    p2_Pa: np.ndarray
+    t_s: "np.ndarray"
+    p1_Pa: "np.ndarray"
+    p2_Pa: "np.ndarray"
     #: the metrics window is t >= settle_s (the condition's)
     settle_s: float
 
@@ -146,14 +147,20 @@ def _frames_lost(s, r) -> int:
 
 
 def _pressure_min(p: PlantSeries):
+    from hil_shared import metrics
+
     return metrics.finite_min_max(p.p1_Pa, p.p2_Pa)[0]
 
 
 def _pressure_max(p: PlantSeries):
+    from hil_shared import metrics
+
     return metrics.finite_min_max(p.p1_Pa, p.p2_Pa)[1]
 
 
 def _low_chamber(p: PlantSeries):
+    from hil_shared import metrics
+
     return metrics.low_chamber_pressure_mean(p.t_s, p.p1_Pa, p.p2_Pa, p.settle_s)
 
 

@@ -14,6 +14,7 @@ from typing import Any, Mapping
 
 from hil_shared import settings
 from hil_shared.bus import BusConfig
+from hil_shared.measurements import EXAMPLE_LIMIT
 from hil_shared.settings import group, setting
 
 MODES = ("lockstep", "realtime")
@@ -76,7 +77,7 @@ class RunSettings:
     cpu: str = setting("auto", "realtime: CPU to pin the loop to: auto (the last), none, or an index", type=str,
                        scopes=(E,))
     bus: BusConfig = group(BusConfig, "the CAN bus", scopes=(H, E, D))
-    limit: tuple = setting((), "acceptance limit, e.g. rms_force_error_N<=300 (repeatable; replaces the "
+    limit: tuple = setting((), f"acceptance limit, e.g. {EXAMPLE_LIMIT.replace(' ', '')} (repeatable; replaces the "
                            "condition's limit of that measurement)", kind="list", metavar="EXPR", scopes=(H,))
     out: str = setting("runs", "output directory (run, rerun, replay: the run's directory is made in it; "
                        "campaign: its runs, table and report; diff: diff.md/.json/.png, overlay.rrd; trends: "
