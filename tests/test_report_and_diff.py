@@ -216,3 +216,33 @@ def test_hil_diff_of_two_campaigns_lists_the_cells_that_got_worse(runs, tmp_path
     assert main(["diff", str(last_night), str(last_night), "--out", str(tmp_path / "d2")]) == 0
     assert "no difference in 3 cells" in capsys.readouterr().out
     assert main(["diff", str(last_night), str(runs["a"])]) == 2  # a campaign and a run
+
+
+def _as_written_before_force_window(src: Path, dst: Path) -> Path:
+    """A copy of run ``src`` whose result.json has the layout written before ``force_window``: the force figures
+    also under ``force_error`` / ``sensor_force_error`` / ``paper_force_error``, the pressures at the top level."""
+    import shutil
+
+    shutil.copytree(src, dst)
+    data = json.loads((dst / "result.json").read_text())
+    v = {m["name"]: m["value"] for m in data["measurements"]}
+    window = data.pop("force_window")
+    data["force_error"] = {"max_N": v["max_force_error_N"], "mean_N": v["mean_force_error_N"],
+                           "rms_N": v["rms_force_error_N"], **window}
+    data["sensor_force_error"] = {"max_N": v["sensor_max_force_error_N"], "rms_N": v["sensor_rms_force_error_N"],
+                                  **window}
+    data["paper_force_error"] = {"max_N": v["paper_max_force_error_N"], "mean_N": v["paper_mean_force_error_N"],
+                                 **window}
+    data["pressure_min_Pa"], data["pressure_max_Pa"] = v["pressure_min_Pa"], v["pressure_max_Pa"]
+    (dst / "result.json").write_text(json.dumps(data))
+    return dst
+
+
+def test_an_old_layout_result_json_is_reported_and_diffs_empty_against_the_new(runs, tmp_path, capsys):
+    old = _as_written_before_force_window(runs["a"], tmp_path / "old-run")
+    assert hil.load_run(old).force_error == hil.load_run(runs["a"]).force_error
+    assert main(["report", str(old), "--out", str(tmp_path / "rep"), "-q"]) == 0
+    assert "<b>PASS</b>" in (tmp_path / "rep" / "index.html").read_text()
+    capsys.readouterr()
+    assert main(["diff", str(old), str(runs["a2"]), "--out", str(tmp_path / "d"), "--no-overlay"]) == 0
+    assert json.loads((tmp_path / "d" / "diff.json").read_text())["empty"] is True
