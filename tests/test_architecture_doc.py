@@ -30,7 +30,7 @@ def _stated_count(after: str) -> int:
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("arch")
-    res = hil.run("table1-1", "pid", duration_s=0.5, out=str(out), heartbeat_timeout_s=10.0, lockstep_timeout_s=20.0)
+    res = hil.run("table1-1", "pid", duration_s=1.5, out=str(out), heartbeat_timeout_s=10.0, lockstep_timeout_s=20.0)
     assert res.outcome != "error", res.reason
     return Path(res.run_dir)
 
