@@ -26,13 +26,21 @@ from typing import Callable
 import can
 
 from hil_shared.bus import BusEndpoint
+from hil_shared.errors import ProtocolError
 from hil_shared.protocol.codec import Protocol
 from hil_shared.protocol.e2e import BusMembers, CounterMonitor, FrameStats
+from hil_shared.protocol.kernel import FrameBatch
 
 __all__ = ["PlantLink", "TX_MESSAGES", "RX_MESSAGES"]
 
 TX_MESSAGES = ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus")
 RX_MESSAGES = ("DutCommand", "DutHeartbeat")
+#: the frames of one step, in sending order (ForceSetpoint last: it marks the step complete) ...
+STEP_MESSAGES = ("PlantAnalog", "PlantMotion", "ForceSetpoint")
+#: ... and the values :meth:`PlantLink.send_step` puts in them, in the order it passes them
+STEP_SIGNALS = (("PlantAnalog", "P1Voltage"), ("PlantAnalog", "P2Voltage"), ("PlantAnalog", "TankVoltage"),
+                ("PlantMotion", "LoadPosVoltage"), ("PlantMotion", "MotorSpeed"), ("PlantMotion", "Step"),
+                ("ForceSetpoint", "ForceRef"), ("ForceSetpoint", "Step"))
 
 
 class PlantLink:
@@ -95,6 +103,12 @@ class PlantLink:
         self._ids = {name: protocol.frame_id(name) for name in TX_MESSAGES}
         self._msgs = {name: can.Message(arbitration_id=self._ids[name], data=bytes(protocol.message(name).length),
                                         is_extended_id=False, is_fd=False) for name in TX_MESSAGES}
+        #: the step's three frames, encoded by one compiled call (None: this DBC's layout needs the codec)
+        try:
+            self._step_batch = FrameBatch(protocol, STEP_MESSAGES, STEP_SIGNALS, saturate=True)
+        except ProtocolError:
+            self._step_batch = None
+        self._step_frames = tuple((name, self._msgs[name], self.tx[name]) for name in STEP_MESSAGES)
         self._lim = {}
         for name, sig in (("PlantAnalog", "P1Voltage"), ("PlantMotion", "LoadPosVoltage"),
                           ("PlantMotion", "MotorSpeed"), ("ForceSetpoint", "ForceRef")):
@@ -172,7 +186,14 @@ class PlantLink:
 
     def send_step(self, step: int, p1_mV: float, p2_mV: float, ptank_mV: float, xL_mV: float,
                   motor_speed_rpm: float, force_ref_N: float) -> int:
-        """Send the three frames of ``step`` (ForceSetpoint last); returns its send time (ns)."""
+        """Send the three frames of ``step`` (ForceSetpoint last); returns its send time (ns).
+
+        Without a bus fault scheduled the three are encoded by one compiled call
+        (:class:`~hil_shared.protocol.kernel.FrameBatch`, values clipped to their signals' ranges
+        as :meth:`_clip` does); a bus-fault filter gets them one by one (:meth:`_send`).
+        """
+        if self.bus_faults is None and self._step_batch is not None:
+            return self._send_step_batch(step, p1_mV, p2_mV, ptank_mV, xL_mV, motor_speed_rpm, force_ref_N)
         c = step % self._counter_modulo
         s16 = step % self._step_modulo
         clip = self._clip
@@ -183,6 +204,29 @@ class PlantLink:
         self.expected_step = step
         self._send("ForceSetpoint", {"ForceRef": clip("ForceRef", force_ref_N), "Step": s16}, c)
         return self.clock()
+
+    def _send_step_batch(self, step: int, *sensors_and_ref: float) -> int:
+        s16 = step % self._step_modulo
+        values = (*sensors_and_ref[:5], s16, sensors_and_ref[5], s16)  # STEP_SIGNALS order
+        batch = self._step_batch
+        payloads = batch.encode(values, step)
+        self.sensor_clipped += batch.clipped
+        batch.clipped = 0
+        self.expected_step = step
+        rec = self.recorder
+        signals = batch.signals(values) if rec is not None and getattr(rec, "records_signals", True) else None
+        send, clock, t0 = self.ep.send, self.clock, self.t0_ns
+        for i, (name, msg, st) in enumerate(self._step_frames):
+            msg.data = bytearray(payloads[i])
+            ok = send(msg)
+            if ok:
+                st.sent += 1
+            else:
+                self.tx_errors += 1
+            if rec is not None:
+                rec.frame(clock() - t0, "tx", msg.arbitration_id, False, msg.dlc, msg.data, name,
+                          signals[i] if signals is not None else None, "ok" if ok else "send_error")
+        return clock()
 
     def send_status(self, state: str, step: int, reason: str = "none") -> None:
         """Send one PlantStatus frame (its own rolling counter)."""

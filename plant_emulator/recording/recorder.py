@@ -271,6 +271,12 @@ class RunRecorder:
             except Exception:  # noqa: BLE001
                 self._blocks_dropped += 1
 
+    @property
+    def records_signals(self) -> bool:
+        """Whether :meth:`frame` keeps the caller's ``signals`` (``frame_signals="given"``); with ``"dbc"`` a
+        caller may pass None and spare itself building them."""
+        return self._given
+
     # -- hot path -------------------------------------------------------------
     def frame(self, t_ns: int, direction: str, arbitration_id: int, is_extended: bool, dlc: int,
               data: bytes, name: str | None, signals: dict | None, status: str = "ok") -> None:

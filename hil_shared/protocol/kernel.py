@@ -1,0 +1,152 @@
+"""Compiled encoding of several frames in one call: conversion, range check or saturation, packing, E2E CRC.
+
+:class:`FrameBatch` encodes a fixed set of messages (the emulator's three step frames,
+the DUT's command) with one numba call instead of one cantools-based encode per frame:
+on this project's machines a call into numba costs about as much as packing one frame
+in Python, so it pays only when it replaces several frames' Python (the measurements
+are in ``docs/performance.md``).  The bytes are those of
+:meth:`~hil_shared.protocol.codec.Protocol.encode` for the same values
+(``tests/test_protocol_kernel.py``):
+
+* the rolling counter (``counter % 16``) in every frame's Counter, 0 in its CRC signal;
+* each value range-checked against its signal's minimum and maximum (NaN fails), or, with
+  ``saturate``, clipped to them (NaN to the minimum), every clipped value counted;
+* raw = ``(value - offset) / scale`` rounded half to even (Python's ``round``), checked
+  against the signal's bit width, packed at its start bit (little-endian signals);
+* the CRC over the message's data id and bytes 1.. into byte 0.
+
+Decoding stays with the codec: one frame arrives at a time and each must be judged on
+arrival, and a numba call per frame costs more than the codec's decode.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+from numba import njit
+
+from hil_shared.errors import ProtocolError
+from hil_shared.protocol.e2e import COUNTER_MODULO, CRC_TABLE as _CRC
+
+__all__ = ["FrameBatch", "encode_frames"]
+
+#: layout columns: minimum, maximum, scale, offset, start bit, bit length, signed (1/0), frame index
+L_MIN, L_MAX, L_SCALE, L_OFFSET, L_START, L_LENGTH, L_SIGNED, L_FRAME = range(8)
+#: the CRC-8/SAE-J1850 table as an array (a compile-time constant of the kernel)
+CRC_TABLE = np.array(_CRC, dtype=np.int64)
+
+
+@njit(cache=True)
+def encode_frames(values: np.ndarray, lay: np.ndarray, crc_init: np.ndarray, lengths: np.ndarray,
+                  saturate: bool, words: np.ndarray) -> tuple[int, int]:
+    """Pack ``values`` (one per layout row; rows of frame ``f`` have ``L_FRAME == f``) into ``words``.
+
+    ``words[f]`` becomes frame ``f``'s bytes as one signed little-endian 64-bit integer.  Returns
+    ``(0, clipped)``, or ``(k + 1, 0)`` when value ``k`` is outside its range (only without
+    ``saturate``), or ``(-(k + 1), 0)`` when its raw value does not fit its bits.
+    """
+    clipped = 0
+    acc = np.zeros(words.shape[0], dtype=np.uint64)
+    for k in range(lay.shape[0]):
+        v = values[k]
+        low, high = lay[k, L_MIN], lay[k, L_MAX]
+        if not (low <= v <= high):
+            if not saturate:
+                return k + 1, 0
+            clipped += 1
+            v = high if v > high else low  # NaN: the low rail
+        raw = np.int64(np.rint((v - lay[k, L_OFFSET]) / lay[k, L_SCALE]))
+        n = np.int64(lay[k, L_LENGTH])
+        if lay[k, L_SIGNED] != 0.0:
+            half = np.int64(1) << (n - 1)
+            if raw < -half or raw >= half:
+                return -(k + 1), 0
+        elif raw < 0 or raw >= (np.int64(1) << n):
+            return -(k + 1), 0
+        mask = (np.uint64(1) << np.uint64(n)) - np.uint64(1)
+        f = np.int64(lay[k, L_FRAME])
+        acc[f] |= (np.uint64(raw) & mask) << np.uint64(lay[k, L_START])
+    for f in range(words.shape[0]):
+        word = acc[f]
+        crc = crc_init[f]
+        for i in range(1, lengths[f]):
+            crc = CRC_TABLE[crc ^ np.int64((word >> np.uint64(8 * i)) & np.uint64(0xFF))]
+        words[f] = np.int64((word & ~np.uint64(0xFF)) | np.uint64(crc ^ 0xFF))
+    return 0, clipped
+
+
+class FrameBatch:
+    """Messages ``names`` of ``protocol`` encoded together, one compiled call per :meth:`encode`.
+
+    ``given`` names the ``(message, signal)`` values the caller passes, in that order; it must
+    cover every signal but Counter and CRC.  ``saturate``: clip values to their signal's range
+    (counted in :attr:`clipped`) instead of raising :class:`ProtocolError`.  Raises
+    :class:`ProtocolError` at construction for a message the kernel cannot encode (not
+    little-endian integer signals, longer than 8 bytes, no Counter and CRC).
+    """
+
+    def __init__(self, protocol, names: Sequence[str], given: Sequence[tuple[str, str]], *,
+                 saturate: bool = False) -> None:
+        self.names = tuple(names)
+        self.saturate = bool(saturate)
+        self.clipped = 0
+        rows, self._keys, where = [], [], {}
+        self._counter_rows = []
+        for f, name in enumerate(self.names):
+            msg = protocol.message(name)
+            if msg.length > 8 or msg.is_multiplexed() or msg.is_container:
+                raise ProtocolError(f"FrameBatch: {name} is not a plain frame of at most 8 bytes")
+            for sig in msg.signals:
+                if sig.byte_order != "little_endian" or sig.is_float or sig.length > 63:
+                    raise ProtocolError(f"FrameBatch: {name}.{sig.name} is not a little-endian integer signal")
+                where[(name, sig.name)] = len(rows)
+                if sig.name == "Counter":
+                    self._counter_rows.append(len(rows))
+                rows.append((-np.inf if sig.minimum is None else sig.minimum,
+                             np.inf if sig.maximum is None else sig.maximum, sig.scale, sig.offset, sig.start,
+                             sig.length, 1.0 if sig.is_signed else 0.0, f))
+                self._keys.append((name, sig.name))
+            if not {"Counter", "CRC"} <= {s.name for s in msg.signals}:
+                raise ProtocolError(f"FrameBatch: {name} has no Counter and CRC signals")
+        self._given = np.array([where[g] for g in given], dtype=np.intp)
+        missing = set(where) - set(given) - {(n, s) for n in self.names for s in ("Counter", "CRC")}
+        if missing or len(set(given)) != len(given) or not set(given) <= set(where):
+            raise ProtocolError(f"FrameBatch: the given signals {list(given)} do not cover "
+                                f"{sorted(missing)} exactly once")
+        self._layout = np.array(rows, dtype=np.float64)
+        self._crc_init = np.array([_CRC[_CRC[0xFF ^ (d & 0xFF)] ^ ((d >> 8) & 0xFF)]
+                                   for d in (protocol.data_id(n) for n in self.names)], dtype=np.int64)
+        self._lengths = np.array([protocol.message(n).length for n in self.names], dtype=np.int64)
+        self._length_list = self._lengths.tolist()
+        self._n = len(rows)
+
+    def encode(self, values: Sequence[float], counter: int) -> list[bytes]:
+        """The payloads of every message (in ``names`` order) with ``values`` (in ``given`` order)."""
+        row = np.zeros(self._n)  # the CRC rows stay 0; the kernel fills the CRC in
+        try:
+            row[self._given] = values
+        except (TypeError, ValueError) as err:
+            raise ProtocolError(f"cannot encode {', '.join(self.names)}: values {list(values)!r}: {err}") from err
+        row[self._counter_rows] = counter % COUNTER_MODULO
+        words = np.empty(len(self.names), dtype=np.int64)
+        code, clipped = encode_frames(row, self._layout, self._crc_init, self._lengths, self.saturate, words)
+        if code:
+            k = abs(code) - 1
+            name, key = self._keys[k]
+            value = float(row[k])
+            if code > 0:
+                low, high = self._layout[k, L_MIN], self._layout[k, L_MAX]
+                raise ProtocolError(f"cannot encode {name}: {key} = {value!r} outside [{low:g}, {high:g}]")
+            raise ProtocolError(f"cannot encode {name}: {key} = {value!r} does not fit its "
+                                f"{int(self._layout[k, L_LENGTH])} bits")
+        self.clipped += clipped
+        return [w.to_bytes(8, "little", signed=True)[:n] for w, n in zip(words.tolist(), self._length_list)]
+
+    def signals(self, values: Sequence[float]) -> list[Mapping[str, float]]:
+        """``values`` (in ``given`` order) as one signals dict per message (what a recorder keeps)."""
+        out: list[dict] = [{} for _ in self.names]
+        index = {n: i for i, n in enumerate(self.names)}
+        for (name, key), v in zip((self._keys[r] for r in self._given), values):
+            out[index[name]][key] = v
+        return out
