@@ -199,3 +199,38 @@ def test_the_compiled_control_period_equals_the_python_stages_bit_for_bit(params
     np.testing.assert_array_equal(np.array(got), expected)
     assert plant.actuator_counters == counters
     assert counters["drive_nonfinite"] == 1 and counters["xL_ref_nonfinite"] == 1 and counters["drive_saturated"] > 50
+
+
+def _assembled_truth(plant: Plant) -> np.ndarray:
+    """The truth vector as :meth:`Plant.truth_vector` assembles it in Python (the compiled copy set aside)."""
+    valid, plant._truth_valid = plant._truth_valid, False
+    try:
+        return plant.truth_vector()
+    finally:
+        plant._truth_valid = valid
+
+
+def test_the_truth_vector_the_compiled_period_fills_equals_the_assembled_one_bit_for_bit(params):
+    """Every tick (commands saturated and NaN, a stuck valve set and cleared mid-run, a reset) the truth
+    vector :func:`~plant_emulator.model.period.step_period` copies out is the Python concatenation's, and a
+    fault that moves the state between steps is seen at once."""
+    plant = Plant(params, 1e-3, seed=4)
+    rng = np.random.default_rng(5)
+    checked = 0
+    for k in range(600):
+        if k == 200:
+            plant.set_actuator_fault(valve1_stuck_at=0.5)
+            assert plant.truth_vector()[1 + m.X_XV1] == 0.5 * plant.param_vector[m.P_XMAXV]
+        if k == 350:
+            plant.set_actuator_fault()
+        if k == 450:
+            plant.reset(0.01)
+            assert np.array_equal(plant.truth_vector(), _assembled_truth(plant))
+        drive = math.nan if k % 97 == 0 else rng.uniform(-12.0, 12.0)
+        plant.step(drive, rng.uniform(-4.0, 4.0), rng.uniform(-4.0, 4.0), 0.004 * math.sin(k * 1e-2))
+        got = plant.truth_vector()
+        assert got.tobytes() == _assembled_truth(plant).tobytes()
+        got[0] = -1.0  # a copy: the caller may keep or change it
+        assert plant.truth_vector()[0] == plant.t_s
+        checked += 1
+    assert checked == 600

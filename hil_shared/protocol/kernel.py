@@ -38,22 +38,31 @@ CRC_TABLE = np.array(_CRC, dtype=np.int64)
 
 
 @njit(cache=True)
-def encode_frames(values: np.ndarray, lay: np.ndarray, crc_init: np.ndarray, lengths: np.ndarray,
-                  saturate: bool, words: np.ndarray) -> tuple[int, int]:
-    """Pack ``values`` (one per layout row; rows of frame ``f`` have ``L_FRAME == f``) into ``words``.
+def encode_frames(values, counter: int, lay: np.ndarray, given: np.ndarray, frames: np.ndarray,
+                  saturate: bool):
+    """Pack ``values`` (a tuple of floats, value ``i`` for layout row ``given[i]``) and the rolling
+    ``counter`` into one frame per row of ``frames`` (``[CRC register after the data id, length,
+    Counter row]``); rows of frame ``f`` have ``L_FRAME == f``, every row not given is 0 (CRC).
 
-    ``words[f]`` becomes frame ``f``'s bytes as one signed little-endian 64-bit integer.  Returns
-    ``(0, clipped)``, or ``(k + 1, 0)`` when value ``k`` is outside its range (only without
-    ``saturate``), or ``(-(k + 1), 0)`` when its raw value does not fit its bits.
+    Returns ``(0, clipped, words)`` with ``words[f]`` frame ``f``'s bytes as one signed little-endian
+    64-bit integer, or ``(k + 1, 0, words)`` when the value of row ``k`` is outside its range (only
+    without ``saturate``), or ``(-(k + 1), 0, words)`` when its raw value does not fit its bits.
     """
+    n_frames = frames.shape[0]
+    words = np.zeros(n_frames, dtype=np.int64)
+    row = np.zeros(lay.shape[0])
+    for i in range(len(values)):
+        row[given[i]] = values[i]
+    for f in range(n_frames):
+        row[frames[f, 2]] = counter % COUNTER_MODULO
     clipped = 0
-    acc = np.zeros(words.shape[0], dtype=np.uint64)
+    acc = np.zeros(n_frames, dtype=np.uint64)
     for k in range(lay.shape[0]):
-        v = values[k]
+        v = row[k]
         low, high = lay[k, L_MIN], lay[k, L_MAX]
         if not (low <= v <= high):
             if not saturate:
-                return k + 1, 0
+                return k + 1, 0, words
             clipped += 1
             v = high if v > high else low  # NaN: the low rail
         raw = np.int64(np.rint((v - lay[k, L_OFFSET]) / lay[k, L_SCALE]))
@@ -61,19 +70,18 @@ def encode_frames(values: np.ndarray, lay: np.ndarray, crc_init: np.ndarray, len
         if lay[k, L_SIGNED] != 0.0:
             half = np.int64(1) << (n - 1)
             if raw < -half or raw >= half:
-                return -(k + 1), 0
+                return -(k + 1), 0, words
         elif raw < 0 or raw >= (np.int64(1) << n):
-            return -(k + 1), 0
+            return -(k + 1), 0, words
         mask = (np.uint64(1) << np.uint64(n)) - np.uint64(1)
-        f = np.int64(lay[k, L_FRAME])
-        acc[f] |= (np.uint64(raw) & mask) << np.uint64(lay[k, L_START])
-    for f in range(words.shape[0]):
+        acc[np.int64(lay[k, L_FRAME])] |= (np.uint64(raw) & mask) << np.uint64(lay[k, L_START])
+    for f in range(n_frames):
         word = acc[f]
-        crc = crc_init[f]
-        for i in range(1, lengths[f]):
+        crc = frames[f, 0]
+        for i in range(1, frames[f, 1]):
             crc = CRC_TABLE[crc ^ np.int64((word >> np.uint64(8 * i)) & np.uint64(0xFF))]
         words[f] = np.int64((word & ~np.uint64(0xFF)) | np.uint64(crc ^ 0xFF))
-    return 0, clipped
+    return 0, clipped, words
 
 
 class FrameBatch:
@@ -109,39 +117,40 @@ class FrameBatch:
                 self._keys.append((name, sig.name))
             if not {"Counter", "CRC"} <= {s.name for s in msg.signals}:
                 raise ProtocolError(f"FrameBatch: {name} has no Counter and CRC signals")
-        self._given = np.array([where[g] for g in given], dtype=np.intp)
+        self._given = np.array([where[g] for g in given], dtype=np.int64)
         missing = set(where) - set(given) - {(n, s) for n in self.names for s in ("Counter", "CRC")}
         if missing or len(set(given)) != len(given) or not set(given) <= set(where):
             raise ProtocolError(f"FrameBatch: the given signals {list(given)} do not cover "
                                 f"{sorted(missing)} exactly once")
         self._layout = np.array(rows, dtype=np.float64)
-        self._crc_init = np.array([_CRC[_CRC[0xFF ^ (d & 0xFF)] ^ ((d >> 8) & 0xFF)]
-                                   for d in (protocol.data_id(n) for n in self.names)], dtype=np.int64)
-        self._lengths = np.array([protocol.message(n).length for n in self.names], dtype=np.int64)
-        self._length_list = self._lengths.tolist()
-        self._n = len(rows)
+        self._lengths = tuple(protocol.message(n).length for n in self.names)
+        self._frames = np.array([(_CRC[_CRC[0xFF ^ (d & 0xFF)] ^ ((d >> 8) & 0xFF)], length, counter_row)
+                                 for d, length, counter_row in zip((protocol.data_id(n) for n in self.names),
+                                                                   self._lengths, self._counter_rows)],
+                                dtype=np.int64)
 
     def encode(self, values: Sequence[float], counter: int) -> list[bytes]:
         """The payloads of every message (in ``names`` order) with ``values`` (in ``given`` order)."""
-        row = np.zeros(self._n)  # the CRC rows stay 0; the kernel fills the CRC in
         try:
-            row[self._given] = values
+            floats = tuple(map(float, values))
         except (TypeError, ValueError) as err:
             raise ProtocolError(f"cannot encode {', '.join(self.names)}: values {list(values)!r}: {err}") from err
-        row[self._counter_rows] = counter % COUNTER_MODULO
-        words = np.empty(len(self.names), dtype=np.int64)
-        code, clipped = encode_frames(row, self._layout, self._crc_init, self._lengths, self.saturate, words)
+        if len(floats) != len(self._given):
+            raise ProtocolError(f"cannot encode {', '.join(self.names)}: {len(floats)} values for "
+                                f"{len(self._given)} signals")
+        code, clipped, words = encode_frames(floats, counter, self._layout, self._given, self._frames,
+                                             self.saturate)
         if code:
             k = abs(code) - 1
             name, key = self._keys[k]
-            value = float(row[k])
+            value = floats[self._given.tolist().index(k)]
             if code > 0:
                 low, high = self._layout[k, L_MIN], self._layout[k, L_MAX]
                 raise ProtocolError(f"cannot encode {name}: {key} = {value!r} outside [{low:g}, {high:g}]")
             raise ProtocolError(f"cannot encode {name}: {key} = {value!r} does not fit its "
                                 f"{int(self._layout[k, L_LENGTH])} bits")
         self.clipped += clipped
-        return [w.to_bytes(8, "little", signed=True)[:n] for w, n in zip(words.tolist(), self._length_list)]
+        return [w.to_bytes(8, "little", signed=True)[:n] for w, n in zip(words.tolist(), self._lengths)]
 
     def signals(self, values: Sequence[float]) -> list[Mapping[str, float]]:
         """``values`` (in ``given`` order) as one signals dict per message (what a recorder keeps)."""

@@ -12,7 +12,8 @@ Python stages it replaces (``tests/test_plant_interface.py`` checks it against t
   references ``x_max U / 10 V`` (eq. 17); a non-finite load reference holds the previous one;
 * the model over the period (eqs. 1-24 and the rig, fixed-step RK4);
 * the encoder count of the motor angle and, with the next tick's noise row, the four analog
-  channels (eq. 25: gain, offset, noise, ADC clip and quantisation) and the encoder speed.
+  channels (eq. 25: gain, offset, noise, ADC clip and quantisation) and the encoder speed;
+* the new tick's truth vector (what the recorder and the step log take), copied into one array.
 
 The arrays are the plant's own; ``io`` carries the scalars in and out (layout ``IO_*``),
 ``counts`` the actuator counters in :data:`~plant_emulator.model.actuators.COUNTER_NAMES`
@@ -93,11 +94,12 @@ def encoder_count(angle_rad: float, counts_per_rev: float) -> int:
 @njit(cache=True)
 def step_period(x: np.ndarray, u: np.ndarray, p: np.ndarray, work: np.ndarray, aux: np.ndarray, dt: float,
                 n: int, io: np.ndarray, c: np.ndarray, counts: np.ndarray, applied: np.ndarray,
-                state: np.ndarray, noise: np.ndarray) -> bool:
-    """One control period with the commands in ``io`` held; the new tick's sensor reading into ``io``.
+                state: np.ndarray, noise: np.ndarray, truth: np.ndarray) -> bool:
+    """One control period with the commands in ``io`` held; the new tick's sensor reading into ``io``
+    and its truth vector into ``truth`` (:func:`fill_truth`).
 
     ``noise`` is the new tick's noise row (4 channels, mV).  Returns False when the state became
-    non-finite (the caller raises); the sensor reading is then not computed.
+    non-finite (the caller raises); the sensor reading and truth are then not computed.
     """
     i_ref = c[C_AMPS_PER_V] * _volts(io[IO_DRIVE], counts, 0, applied)
     i_max = c[C_IMAX]
@@ -124,4 +126,28 @@ def step_period(x: np.ndarray, u: np.ndarray, p: np.ndarray, work: np.ndarray, a
     io[IO_PT_MV] = _adc(c[C_G2] * aux[m.A_PT] + c[C_O2] + noise[2], c)
     io[IO_XL_MV] = _adc(c[C_G3] * x[m.X_XL] + c[C_O3] + noise[3], c)
     io[IO_RPM] = (state[S_COUNT_NOW] - state[S_COUNT_PREV]) * c[C_RPM_PER_COUNT]
+    fill_truth(truth, state[S_TICK] * c[C_PERIOD], x, aux, u, applied)
     return True
+
+
+@njit(cache=True, inline="always")
+def fill_truth(truth: np.ndarray, t: float, x: np.ndarray, aux: np.ndarray, u: np.ndarray,
+               applied: np.ndarray) -> None:
+    """The truth vector (``plant.TRUTH_NAMES`` order: t, state, aux, applied commands) into ``truth``;
+    the same values as :meth:`Plant.truth_vector`'s concatenation."""
+    truth[0] = t
+    nx = x.shape[0]
+    for j in range(nx):
+        truth[1 + j] = x[j]
+    na = aux.shape[0]
+    for j in range(na):
+        truth[1 + nx + j] = aux[j]
+    k = 1 + nx + na
+    truth[k] = applied[0]
+    truth[k + 1] = applied[1]
+    truth[k + 2] = applied[2]
+    truth[k + 3] = u[m.U_XLREF]
+    truth[k + 4] = u[m.U_VLREF]
+    truth[k + 5] = u[m.U_XV1]
+    truth[k + 6] = u[m.U_XV2]
+    truth[k + 7] = x[m.X_W] * 60.0 / (2.0 * math.pi)

@@ -104,6 +104,8 @@ class Plant:
         self._counts = np.zeros(len(COUNTER_NAMES), dtype=np.int64)  # actuator counters, COUNTER_NAMES order
         self._state = np.zeros(per.S_N, dtype=np.int64)  # tick, encoder counts (previous, now)
         self._applied = np.zeros(3)  # the command voltages as applied (sanitised, saturated)
+        self._truth = np.zeros(len(TRUTH_NAMES))  # the truth vector step_period fills in
+        self._truth_valid = False  # whether _truth is the current state's (False until a step, after faults)
         self._reading: SensorReading | None = None
         self._reading_tick = -1
         self._faults = {"drive_torque_limit_Nm": None, "valve1_stuck_at": None, "valve2_stuck_at": None, "tank_pressure_lost": False}
@@ -150,6 +152,7 @@ class Plant:
         self._t = 0.0
         self._reading = None
         self._reading_tick = -1
+        self._truth_valid = False
         count0 = self._sensors.encoder_count(0.0)
         self._state[:] = (0, count0, count0)
         self._sensors.forget()
@@ -173,8 +176,9 @@ class Plant:
         tick = int(self._state[per.S_TICK]) + 1
         ok = per.step_period(self._x, self._u, self._p, self._work, self._aux, self.dt_s, self.substeps, io,
                              self._consts, self._counts, self._applied, self._state,
-                             self._sensors.noise_row(tick))
+                             self._sensors.noise_row(tick), self._truth)
         if not ok:
+            self._truth_valid = False
             raise ModelDivergedError(
                 f"plant state became non-finite at t = {self._t + self.control_period_s:.6f} s "
                 f"(substeps = {self.substeps}, inputs = {dict(zip(m.INPUT_NAMES, self._u.tolist()))})"
@@ -182,6 +186,7 @@ class Plant:
         self._t = tick * self.control_period_s
         self._reading = SensorReading(*io[per.IO_P1_MV:].tolist())
         self._reading_tick = tick
+        self._truth_valid = True
 
     def prefetch_noise(self) -> None:
         """Draw ahead a slice of the sensor noise the next ticks need (call once a tick, after its frames went
@@ -207,7 +212,12 @@ class Plant:
         return self._reading  # type: ignore[return-value]
 
     def truth_vector(self) -> np.ndarray:
-        """All true quantities as one array in :data:`TRUTH_NAMES` order (for recorders)."""
+        """All true quantities as one new array in :data:`TRUTH_NAMES` order (for recorders).
+
+        After :meth:`step` a copy of what the compiled period filled in; at tick 0, after :meth:`reset`
+        and after an actuator fault changed the state, assembled here (the same values)."""
+        if self._truth_valid:
+            return self._truth.copy()
         u = self._u
         a = self._applied
         cmds = (
@@ -274,6 +284,7 @@ class Plant:
         """
         p = self._p
         u = self._u
+        self._truth_valid = False  # a stuck spool moves the state
         if drive_torque_limit_Nm is None:
             u[m.U_ILIM] = math.inf
         else:
