@@ -79,6 +79,8 @@ def test_step_batch_saturates_like_the_link_then_gives_the_codecs_bytes(data, st
 
 def test_refusals_name_the_message_the_signal_and_the_value():
     batch = FrameBatch(PROTO, ("DutCommand",), tuple(("DutCommand", s.name) for s in PAYLOAD["DutCommand"]))
+    assert batch.encode((1, 2.0, 0.0, -4.0), 3) == [PROTO.encode("DutCommand", {"StepEcho": 1, "DriveCmd": 2.0,
+                                                                                "Valve1Cmd": 0.0, "Valve2Cmd": -4.0}, 3)]
     with pytest.raises(ProtocolError, match=r"cannot encode DutCommand: DriveCmd = 20000\.0 outside \[-16384, 16382\]"):
         batch.encode((1, 20000.0, 0.0, 0.0), 0)
     with pytest.raises(ProtocolError, match="Valve1Cmd = nan outside"):
@@ -97,8 +99,8 @@ def test_given_signals_must_cover_the_payload_exactly_once():
 
 
 def test_a_big_endian_signal_is_refused_at_construction_so_callers_keep_the_codec(tmp_path: Path):
-    """A DBC the kernel cannot pack (a Motorola-order signal) makes FrameBatch refuse; the link and the DUT
-    node then send through the codec (their ``ProtocolError`` fallback)."""
+    """A DBC the kernel cannot pack (a Motorola-order signal) makes FrameBatch refuse; the emulator's link
+    then sends through the codec (its ``ProtocolError`` fallback)."""
     text = DEFAULT_DBC.read_text().replace("SG_ Uptime : 24|32@1+", "SG_ Uptime : 31|32@0+")
     dbc = tmp_path / "motorola.dbc"
     dbc.write_text(text)
@@ -106,3 +108,15 @@ def test_a_big_endian_signal_is_refused_at_construction_so_callers_keep_the_code
     assert proto.message("DutHeartbeat").get_signal_by_name("Uptime").byte_order == "big_endian"
     with pytest.raises(ProtocolError, match="DutHeartbeat.Uptime is not a little-endian integer signal"):
         FrameBatch(proto, ("DutHeartbeat",), tuple(("DutHeartbeat", s.name) for s in PAYLOAD["DutHeartbeat"]))
+
+
+def test_the_dut_runtime_and_the_reference_firmware_load_no_numba():
+    """The compiled encoder is the emulator's: a DUT process starts without numba's import (seconds on a
+    loaded host, for no gain on one frame a step)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, dut_adapters.runtime.loop, dut_adapters.reference.firmware; "
+            "print(sorted(m for m in sys.modules if m == 'numba' or m.startswith('numba.')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]"

@@ -20,16 +20,12 @@ import can
 from dut_adapters.runtime.firmware import Firmware, WireInputs
 from dut_adapters.runtime.options import RuntimeOptions
 from dut_adapters.runtime.watchdog import Watchdog
-from hil_shared.errors import ProtocolError
 from hil_shared.protocol.codec import Protocol
 from hil_shared.protocol import command_limit_mV
-from hil_shared.protocol.kernel import FrameBatch
 from hil_shared.protocol.e2e import BusMembers, CounterMonitor, FrameStats
 
 RX_MESSAGES = ("PlantAnalog", "PlantMotion", "ForceSetpoint", "PlantStatus")
 TX_MESSAGES = ("DutCommand", "DutHeartbeat")
-#: what a DutCommand carries, in the order :meth:`DutNode._send_command` passes it
-COMMAND_FIELDS = ("StepEcho", "DriveCmd", "Valve1Cmd", "Valve2Cmd")
 #: DutCommand carries commands within +-10 V at 2 mV resolution (DBC DriveCmd/Valve1Cmd/Valve2Cmd)
 U_LIMIT_MV = command_limit_mV()
 MAX_TIMING_SAMPLES = 2_000_000
@@ -91,11 +87,6 @@ class DutNode:
         self._cmd_counter = 0
         self._hb_counter = 0
         self._tx_msgs: dict[str, can.Message] = {}
-        try:
-            self._cmd_batch: FrameBatch | None = FrameBatch(protocol, ("DutCommand",),
-                                                            tuple(("DutCommand", f) for f in COMMAND_FIELDS))
-        except ProtocolError:  # a DBC whose DutCommand the compiled encoder does not cover
-            self._cmd_batch = None
         self.step_cost_ns: list[int] = []
         self.t0 = clock()
         self.last_rx: float | None = None
@@ -240,23 +231,9 @@ class DutNode:
         return ok
 
     def _send_command(self, step: int, drive_V: float, valve1_V: float, valve2_V: float) -> None:
-        """One DutCommand answering ``step``: encoded by one compiled call (:class:`FrameBatch`) when the
-        DBC's layout allows it, else by the codec."""
-        values = (step % self._echo_modulo, command_mV(drive_V), command_mV(valve1_V), command_mV(valve2_V))
-        batch = self._cmd_batch
-        if batch is None:
-            ok = self._send("DutCommand", dict(zip(COMMAND_FIELDS, values)), self._cmd_counter)
-        else:
-            msg = self._tx_msgs.get("DutCommand")
-            if msg is None:
-                msg = self._tx_msgs["DutCommand"] = can.Message(
-                    arbitration_id=self.proto.frame_id("DutCommand"), is_extended_id=False, is_fd=False,
-                    data=bytes(self.proto.message("DutCommand").length))
-            msg.data = bytearray(batch.encode(values, self._cmd_counter)[0])
-            ok = self._send_frame(msg)
-            if ok:
-                self.stats["DutCommand"].sent += 1
-        if ok:
+        signals = {"StepEcho": step % self._echo_modulo, "DriveCmd": command_mV(drive_V),
+                   "Valve1Cmd": command_mV(valve1_V), "Valve2Cmd": command_mV(valve2_V)}
+        if self._send("DutCommand", signals, self._cmd_counter):
             self.answered += 1
         self._cmd_counter += 1
 

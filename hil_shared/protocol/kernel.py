@@ -1,10 +1,10 @@
 """Compiled encoding of several frames in one call: conversion, range check or saturation, packing, E2E CRC.
 
-:class:`FrameBatch` encodes a fixed set of messages (the emulator's three step frames,
-the DUT's command) with one numba call instead of one cantools-based encode per frame:
-on this project's machines a call into numba costs about as much as packing one frame
-in Python, so it pays only when it replaces several frames' Python (the measurements
-are in ``docs/performance.md``).  The bytes are those of
+:class:`FrameBatch` encodes a fixed set of messages (the emulator's three step frames)
+with one numba call instead of one codec encode per frame.  A call into numba costs
+about as much as encoding one frame in Python, so it pays only where it replaces several
+frames' Python (``docs/timing.md``, "The emulator's step frames"); the DUT runtime keeps
+the codec, which also spares every DUT process numba's import.  The bytes are those of
 :meth:`~hil_shared.protocol.codec.Protocol.encode` for the same values
 (``tests/test_protocol_kernel.py``):
 
@@ -91,7 +91,8 @@ class FrameBatch:
     cover every signal but Counter and CRC.  ``saturate``: clip values to their signal's range
     (counted in :attr:`clipped`) instead of raising :class:`ProtocolError`.  Raises
     :class:`ProtocolError` at construction for a message the kernel cannot encode (not
-    little-endian integer signals, longer than 8 bytes, no Counter and CRC).
+    little-endian integer signals, longer than 8 bytes, no Counter and CRC).  Constructing one
+    compiles the kernel for it (or loads it from numba's cache), so build it before the run starts.
     """
 
     def __init__(self, protocol, names: Sequence[str], given: Sequence[tuple[str, str]], *,
@@ -128,6 +129,9 @@ class FrameBatch:
                                  for d, length, counter_row in zip((protocol.data_id(n) for n in self.names),
                                                                    self._lengths, self._counter_rows)],
                                 dtype=np.int64)
+        # compile (or load from numba's cache) this batch's specialisation now, not at the first step:
+        # a cold compile takes seconds on a loaded host, longer than a DUT waits for a silent plant
+        encode_frames((0.0,) * len(self._given), 0, self._layout, self._given, self._frames, True)
 
     def encode(self, values: Sequence[float], counter: int) -> list[bytes]:
         """The payloads of every message (in ``names`` order) with ``values`` (in ``given`` order)."""
