@@ -82,12 +82,19 @@ def emulator_argv() -> list[str]:
 
 
 class EmulatorProcess:
-    """The emulator of one run; ``spec`` is the bytes of its ``spec.json`` (given on its stdin)."""
+    """The emulator of one run; ``spec`` is the bytes of its ``spec.json`` (given on its stdin).
 
-    def __init__(self, rd: RunDir, env: dict[str, str], spec: bytes) -> None:
+    With a ``worker`` (:class:`hil.warm.EmulatorWorker`) the emulator is forked by that warm
+    worker instead of started fresh (a fresh one when the worker fails); ``started`` says which.
+    """
+
+    def __init__(self, rd: RunDir, env: dict[str, str], spec: bytes, worker=None) -> None:
         self.rd = rd
+        self.env, self.spec, self.worker = {**env, "PYTHONUNBUFFERED": "1"}, spec, worker
+        #: how the emulator was started: "warm worker" or "fresh process" (None before start)
+        self.started: str | None = None
         self.process = ManagedProcess(emulator_argv(), stdin_data=spec,
-                                      name="emulator", env={**env, "PYTHONUNBUFFERED": "1"},
+                                      name="emulator", env=self.env,
                                       stderr=rd.emulator_stderr, pipe_stdout=True,
                                       # harness gone: safe stop, recording closed; a stop goes to the
                                       # emulator, never straight to its recording writer
@@ -95,7 +102,12 @@ class EmulatorProcess:
         self.reader: _OutputReader | None = None
 
     def start(self) -> "EmulatorProcess":
-        self.process.start()
+        forked = self.worker.start_emulator(self.rd, self.env, self.spec) if self.worker is not None else None
+        if forked is not None:
+            self.process, self.started = forked, "warm worker"
+        else:
+            self.process.start()
+            self.started = "fresh process"
         self.reader = _OutputReader(self.process.stdout, self.rd.emulator_stdout)
         self.reader.start()
         return self

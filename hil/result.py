@@ -64,7 +64,7 @@ def build(r: ResolvedRun, rd: RunDir, summary: EmulatorSummary | None, summary_p
                 "plant_per_message": per_message(emu.frames), "dut_per_message": per_message(rep_frames)},
         pressure_min_Pa=emu.pressure_min_Pa, pressure_max_Pa=emu.pressure_max_Pa, actuators=emu.actuators,
         faults=_faults(emu, r.faults), response=emu.response,
-        emulator={"exit_code": sup.emulator_exit, "ok": emu.ok if summary is not None else None,
+        emulator={"exit_code": sup.emulator_exit, "started": sup.emulator_started, "ok": emu.ok if summary is not None else None,
                   "error": emu.error, "problem": summary_problem, "events": emu.events},
         bus={"interface": r.bus.interface, "channel": r.bus.channel, "port": r.bus.port, "bitrate": r.bus.bitrate},
         settings={"run": settings.to_mapping(s), "dut": settings.to_mapping(r.dut),

@@ -30,6 +30,7 @@ from hil import result as result_mod
 from hil.environment import undeclared_environment, undeclared_note, warn_undeclared
 from hil.processes import EmulatorProcess, dut_adapter_for
 from hil.progress import Progress
+from hil.warm import worker_for
 from hil.spec import ResolvedRun, RunRequest, resolve
 from hil.verdict import Supervision
 from hil_shared.process import children_of_this_process, exit_text, now_iso, stop_adopted, tail
@@ -124,7 +125,8 @@ def _run_resolved(r: ResolvedRun, rd: RunDir, progress: bool | TextIO, guard: "_
                                  f"is full?)")
             spec = custody.publish(rundir.SPEC, r.emulator_spec(str(rd.path)).to_json())
             custody.publish(rundir.RUN_SPEC, r.request.as_json())
-            emu = EmulatorProcess(rd, r.bus.to_env(), spec).start()
+            emu = EmulatorProcess(rd, r.bus.to_env(), spec, worker_for(s.mode)).start()
+            sup.emulator_started = emu.started
             adapter = dut_adapter_for(r)
             try:
                 adapter.start(r.bus, rd.path, dict(r.dut.dut_env))

@@ -73,6 +73,7 @@ class Supervision:
     recording_problem: str | None = None
     wall_timeout: str | None = None  # what was still running
     emulator_exit: int | None = None
+    emulator_started: str | None = None  # "warm worker" (hil.warm) or "fresh process"
     dut_exit: int | None = None  # the DUT's exit status
     dut_ended_early: bool = False  # it ended while the emulator still ran the steps
     dut_ended_wall_s: float | None = None

@@ -261,7 +261,7 @@ class ManagedProcess:
                  stdout: str | os.PathLike | None = None, stderr: str | os.PathLike | None = None,
                  pipe_stdout: bool = False, cwd: str | os.PathLike | None = None,
                  death_signal: int | None = signal.SIGKILL, leader_first: bool = False,
-                 stdin_data: bytes | None = None) -> None:
+                 stdin_data: bytes | None = None, pass_fds: Sequence[int] = ()) -> None:
         if isinstance(argv, (str, bytes)) or not argv or not all(isinstance(a, str) for a in argv):
             raise HilError(f"{name}: argv must be a non-empty list of strings, got {argv!r}")
         self.argv = list(argv)
@@ -275,6 +275,8 @@ class ManagedProcess:
         self.leader_first = leader_first
         #: bytes fed to the child's stdin through a pipe (then closed): a channel no other process holds
         self.stdin_data = stdin_data
+        #: file descriptors the child inherits under the same numbers (a private socket)
+        self.pass_fds = tuple(pass_fds)
         self.token = secrets.token_hex(8)
         self.proc: subprocess.Popen | None = None
         self.started_at: str | None = None
@@ -310,7 +312,8 @@ class ManagedProcess:
         try:
             stdin = subprocess.DEVNULL if self.stdin_data is None else subprocess.PIPE
             self.proc = subprocess.Popen(argv, env=full_env, stdin=stdin, stdout=out, stderr=err,
-                                         cwd=self.cwd, start_new_session=True, close_fds=True, pass_fds=(w_fd,))
+                                         cwd=self.cwd, start_new_session=True, close_fds=True,
+                                         pass_fds=(w_fd, *self.pass_fds))
         except OSError as e:
             os.close(r_fd)
             self._close_files()
@@ -328,6 +331,24 @@ class ManagedProcess:
         if self.stdin_data is not None:
             threading.Thread(target=self._feed_stdin, name=f"{self.name}-stdin", daemon=True).start()
         return self
+
+    @classmethod
+    def adopt(cls, proc, *, name: str, token: str, argv: Sequence[str], stdin_data: bytes | None = None,
+              leader_first: bool = False) -> "ManagedProcess":
+        """A child this process did not start itself but was re-parented to (a warm worker's fork), managed
+        from here on like one it started.
+
+        ``proc`` has the :class:`subprocess.Popen` calls used here (``pid``, ``poll``,
+        ``wait``, ``send_signal``, ``stdin``, ``stdout``); it leads its own process group, and
+        ``token`` is the :data:`ENV_TOKEN` its descendants carry.  ``stdin_data`` goes to
+        ``proc.stdin`` as for a started child.
+        """
+        mp = cls(argv, name=name, death_signal=None, leader_first=leader_first, stdin_data=stdin_data)
+        mp.token, mp.proc, mp.started_at = token, proc, now_iso()
+        _LIVE.add(mp)
+        if stdin_data is not None:
+            threading.Thread(target=mp._feed_stdin, name=f"{name}-stdin", daemon=True).start()
+        return mp
 
     def _feed_stdin(self) -> None:
         try:
