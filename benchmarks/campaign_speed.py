@@ -26,6 +26,10 @@ campaign's cells (table1-1 x pid; table1-1 x the six controllers; the whole camp
 against ``--jobs`` 1 and 2 (no report: the runs are what scales), with the
 wall seconds per cell, so one can read what one machine carries.
 
+``--compare-warm`` (with ``--scaling``) measures every row twice, back to back: emulators
+started fresh per cell and forked by warm workers (``warm_emulators``), and prints the
+cells per second of each and their ratio.
+
 ``--quick`` bounds the time: 2 s simulated per run, table1-1 only (6 cells),
 and with ``--scaling`` the sizes 1 and 6 only.  The load average is printed
 before every measurement: on a shared machine the figures say under what load
@@ -54,12 +58,14 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def measure(out: Path, jobs: int, args: argparse.Namespace, conditions, controllers, report: bool) -> dict:
+def measure(out: Path, jobs: int, args: argparse.Namespace, conditions, controllers, report: bool,
+            warm: bool | None = None) -> dict:
     """One campaign run; wall times split into the runs and the rest (table, report)."""
     load = _load()
     t0 = time.monotonic()
+    warm = args.warm != "off" if warm is None else warm
     cs = CampaignSettings(out=str(out), conditions=tuple(conditions), controllers=tuple(controllers),
-                          mode=args.mode, duration_s=args.duration, jobs=jobs, report=report)
+                          mode=args.mode, duration_s=args.duration, jobs=jobs, report=report, warm_emulators=warm)
     res = run_paper_campaign(cs, progress=not args.quiet, stream=sys.stderr)
     wall = time.monotonic() - t0
     size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
@@ -75,13 +81,25 @@ def scaling(base: Path, args: argparse.Namespace) -> None:
     if args.quick:
         sizes = sizes[:2]
     jobs_list = [int(j) for j in args.compare_jobs] if args.compare_jobs else [1, 2]
-    rows = []
+    rows, pairs = [], []
     for n, conds, ctrls in sizes:
         for jobs in jobs_list:
-            m = measure(base / f"n{n}-j{jobs}", jobs, args, conds, ctrls, report=False)
-            rows.append((n, jobs, m))
-            print(f"scaling cells {m['n']} jobs {jobs}: runs {m['runs_wall']:.1f} s wall, {m['sim']:.1f} s simulated "
-                  f"(load {m['load']})", flush=True)
+            for warm in ((False, True) if args.compare_warm else (None,)):
+                tag = {None: "", False: "-cold", True: "-warm"}[warm]
+                m = measure(base / f"n{n}-j{jobs}{tag}", jobs, args, conds, ctrls, report=False, warm=warm)
+                rows.append((n, jobs, m))
+                print(f"scaling cells {m['n']} jobs {jobs}{tag}: runs {m['runs_wall']:.1f} s wall, {m['sim']:.1f} s "
+                      f"simulated (load {m['load']})", flush=True)
+            if args.compare_warm:
+                pairs.append((n, jobs, rows[-2][2], rows[-1][2]))
+    if pairs:
+        print(f"\nwarm emulator workers against fresh emulators ({args.mode}, cells per second of the runs)")
+        print(f"{'cells':>6}{'jobs':>6}{'cold_cells_per_s':>18}{'warm_cells_per_s':>18}{'warm/cold':>11}"
+              f"{'failed':>8}  load average (cold; warm)")
+        for n, jobs, cold, hot in pairs:
+            c, w = cold["n"] / cold["runs_wall"], hot["n"] / hot["runs_wall"]
+            print(f"{cold['n']:>6}{jobs:>6}{c:>18.3f}{w:>18.3f}{w / c:>11.2f}{cold['failed'] + hot['failed']:>8}  "
+                  f"{cold['load']}; {hot['load']}")
     print(f"\nscaling ({args.mode}, {args.duration or 'condition'} s per run, no report, {os.cpu_count()} CPUs)")
     print(f"{'cells':>6}{'jobs':>6}{'runs_wall_s':>13}{'s/cell':>9}{'simulated_s':>13}{'x real time':>13}"
           f"{'failed':>8}  load average")
@@ -101,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--controllers", type=_csv, default=None)
     p.add_argument("--no-report", dest="report", action="store_false", help="runs and table only")
     p.add_argument("--scaling", action="store_true", help="the 1/6/36 cells x jobs 1/2 table")
+    p.add_argument("--warm", choices=("on", "off"), default="on", help="warm emulator workers (default on)")
+    p.add_argument("--compare-warm", action="store_true", help="--scaling: every row cold and warm, back to back")
     p.add_argument("--quick", action="store_true", help="2 s runs, table1-1 only (6 cells); scaling 1 and 6")
     p.add_argument("--out", default=None, help="keep the runs here (default: a temporary directory)")
     p.add_argument("--quiet", action="store_true")

@@ -206,6 +206,11 @@ def enable() -> EmulatorWorker:
     return _WORKER
 
 
+def enabled() -> bool:
+    """True while this process's lockstep runs use a warm worker (:func:`enable`)."""
+    return _WORKER is not None
+
+
 def disable() -> None:
     """Back to a fresh emulator per run; the worker is stopped (safe twice)."""
     global _WORKER

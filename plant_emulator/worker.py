@@ -36,6 +36,26 @@ MAX_REQUEST_BYTES = 1 << 20
 ADOPTION_TIMEOUT_S = 10.0
 #: the signals a run takes as stop requests: blocked across the fork, so that none is lost or default-handled
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1)
+#: the worker's process name (``/proc/PID/comm``, what ``ps -o comm`` and ``top`` show); its runs keep the usual one
+WORKER_NAME = b"emulator-worker"
+_PR_SET_NAME = 15
+
+
+def _set_name(name: bytes) -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_NAME, ctypes.c_char_p(name[:15]), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _own_name() -> bytes:
+    try:
+        with open("/proc/self/comm", "rb") as fh:
+            return fh.read().strip()
+    except OSError:
+        return b"python"
 
 
 def warm_up() -> None:
@@ -93,11 +113,12 @@ def run_one(stop_request) -> int:
     return code
 
 
-def _become_the_run(request: dict, fds: list[int], mask) -> None:
+def _become_the_run(request: dict, fds: list[int], mask, name: bytes) -> None:
     """In the forked run: wait to be the harness's child, take the run's fds and environment, run; never returns."""
     code = 4
     try:
         os.setsid()  # the run's own process group (pgid == its pid): the harness stops it as a whole
+        _set_name(name)
         harness = int(request["harness_pid"])
         deadline = time.monotonic() + ADOPTION_TIMEOUT_S
         while os.getppid() != harness:
@@ -127,7 +148,7 @@ def _become_the_run(request: dict, fds: list[int], mask) -> None:
             os._exit(code)
 
 
-def fork_run(request: dict, fds: list[int], control: socket.socket) -> int:
+def fork_run(request: dict, fds: list[int], control: socket.socket, name: bytes = b"python") -> int:
     """The pid of a fresh emulator process for ``request`` (re-parented to the harness by the time this returns)."""
     r, w = os.pipe()
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
@@ -140,7 +161,7 @@ def fork_run(request: dict, fds: list[int], control: socket.socket) -> int:
                 pid = os.fork()
                 if pid == 0:
                     os.close(w)
-                    _become_the_run(request, fds, mask)
+                    _become_the_run(request, fds, mask, name)
                 os.write(w, str(pid).encode())
             finally:
                 os._exit(0)
@@ -153,8 +174,8 @@ def fork_run(request: dict, fds: list[int], control: socket.socket) -> int:
     return int(text)
 
 
-def serve(control: socket.socket) -> None:
-    """Answer requests until the harness closes its end."""
+def serve(control: socket.socket, name: bytes = b"python") -> None:
+    """Answer requests until the harness closes its end; the runs forked are named ``name``."""
     while True:
         try:
             msg, fds, _flags, _addr = socket.recv_fds(control, MAX_REQUEST_BYTES, 3)
@@ -167,7 +188,7 @@ def serve(control: socket.socket) -> None:
                 request = json.loads(msg)
                 if len(fds) != 3 or not isinstance(request.get("env"), dict):
                     raise ValueError(f"a request needs 3 fds and an env, got {len(fds)} fds")
-                reply = {"pid": fork_run(request, fds, control)}
+                reply = {"pid": fork_run(request, fds, control, name)}
             except (ValueError, KeyError, TypeError, OSError) as err:
                 reply = {"error": f"{type(err).__name__}: {err}"}
         finally:
@@ -181,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--control-fd", type=int, required=True, help="the harness's end of a Unix socket pair")
     args = ap.parse_args(argv)
     control = socket.socket(fileno=args.control_fd)
+    name = _own_name()
+    _set_name(WORKER_NAME)
     try:
         warm_up()
     except BaseException as err:  # noqa: BLE001 - the harness runs its emulators cold then
@@ -190,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     sys.stdout.flush()
     sys.stderr.flush()
     control.send(json.dumps({"ready": True, "pid": os.getpid()}).encode())
-    serve(control)
+    serve(control, name)
     return 0
 
 

@@ -78,6 +78,10 @@ class ExecutorSettings:
     dask_transfer: str = setting("auto", "dask: run directories written on a file system shared with this "
                                  "machine, sent back as archives (return), or found out per worker (auto)",
                                  type=str, choices=TRANSFER_CHOICES, scopes=H)
+    warm_emulators: bool = setting(True, "local: lockstep cells get their emulator forked by a warm worker "
+                                   "process (imports and compiled model loaded once; the DUT is a fresh process "
+                                   "per cell as always) instead of a fresh Python each", type=bool, scopes=H,
+                                   env="HIL_WARM_EMULATORS")
 
     def __post_init__(self) -> None:
         settings.check(self, "executor settings")
@@ -111,27 +115,50 @@ class Executor(ABC):
 
 
 class LocalExecutor(Executor):
-    """This machine: inline for one job, else ``jobs`` spawned worker processes."""
+    """This machine: inline for one job, else ``jobs`` spawned worker processes.
+
+    With ``warm`` each process that runs two or more lockstep cells gets their emulators from a
+    warm worker (:mod:`hil.warm`), stopped with that process.
+    """
 
     name = "local"
 
-    def __init__(self, jobs: int = 1) -> None:
+    def __init__(self, jobs: int = 1, warm: bool = True) -> None:
         self.jobs = max(1, int(jobs))
         self.parallel = self.jobs > 1
+        self.warm = bool(warm)
 
     def describe(self) -> str:
-        return f"local, {self.jobs} at a time"
+        return f"local, {self.jobs} at a time" + (", warm emulator workers" if self.warm else "")
+
+    def _warm_for(self, cells: Sequence["CellSpec"], processes: int) -> bool:
+        """Whether warm workers pay: each of ``processes`` gets two or more lockstep cells on average."""
+        lockstep = sum(1 for c in cells if c.request.settings.mode == "lockstep")
+        return self.warm and lockstep >= 2 * processes
 
     def run(self, cells: Sequence["CellSpec"], runner: Runner) -> Iterator[Outcome]:
         """Every cell's outcome; after the first SIGINT/SIGTERM (or a cell that came back interrupted) the queue
         stops: running cells end as operator stops, the rest are yielded as ``None`` (not run)."""
         if self.jobs <= 1 or len(cells) <= 1:
-            yield from self._inline(cells, runner)
+            yield from self._inline(cells, runner, self._warm_for(cells, 1))
         else:
             yield from self._pool(cells, runner)
 
     @staticmethod
-    def _inline(cells: Sequence["CellSpec"], runner: Runner) -> Iterator[Outcome]:
+    def _inline(cells: Sequence["CellSpec"], runner: Runner, warm: bool = False) -> Iterator[Outcome]:
+        from hil import warm as warm_workers
+
+        own = warm and not warm_workers.enabled()
+        if own:
+            warm_workers.enable()
+        try:
+            yield from LocalExecutor._each(cells, runner)
+        finally:
+            if own:
+                warm_workers.disable()
+
+    @staticmethod
+    def _each(cells: Sequence["CellSpec"], runner: Runner) -> Iterator[Outcome]:
         from hil.campaign import stop
 
         stopped = False
@@ -156,6 +183,7 @@ class LocalExecutor(Executor):
 
         ctx = multiprocessing.get_context("spawn")
         stop, pids = ctx.Event(), ctx.SimpleQueue()
+        workers = min(self.jobs, len(cells))
 
         def outcome(fut):
             try:
@@ -168,8 +196,9 @@ class LocalExecutor(Executor):
         # a worker ends with the campaign (killed or SIGTERM'd): SIGKILL, since a run in the worker would take a
         # SIGTERM as an operator stop and go on to the next cell; the run's emulator (SIGTERM: its recording is
         # closed) and DUT end with the worker in turn
-        with ProcessPoolExecutor(max_workers=min(self.jobs, len(cells)), initializer=_worker_init,
-                                 initargs=(stop, pids, os.getpid()), mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                 initargs=(stop, pids, os.getpid(), self._warm_for(cells, workers)),
+                                 mp_context=ctx) as pool:
             futures = {pool.submit(_unless_stopped, runner, c): i for i, c in enumerate(cells)}
             pending = set(futures)
             try:
@@ -200,16 +229,21 @@ class LocalExecutor(Executor):
 _STOP: Any = None
 
 
-def _worker_init(stop, pids, campaign_pid: int) -> None:
+def _worker_init(stop, pids, campaign_pid: int, warm: bool = False) -> None:
     """A pool worker: dies with the campaign (``campaign_pid``: a campaign killed while this worker was still
     importing is seen here too), ignores SIGINT between cells (a run takes it during a cell), says its pid so
-    that the campaign can stop its run, and knows the campaign's stop flag."""
+    that the campaign can stop its run, and knows the campaign's stop flag; with ``warm`` it starts its warm
+    emulator worker (:mod:`hil.warm`), which dies with it."""
     global _STOP
     from hil_shared.process import end_with_parent
 
     end_with_parent(signal.SIGKILL, parent=campaign_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _STOP = stop
+    if warm:
+        from hil import warm as warm_workers
+
+        warm_workers.enable()
     pids.put(os.getpid())
 
 
@@ -469,7 +503,7 @@ class DaskExecutor(Executor):
 
 #: executor name -> factory(settings, jobs); a new executor adds a line here
 EXECUTORS: dict[str, Callable[[ExecutorSettings, int], Executor]] = {
-    "local": lambda s, jobs: LocalExecutor(jobs),
+    "local": lambda s, jobs: LocalExecutor(jobs, s.warm_emulators),
     "dask": lambda s, jobs: DaskExecutor(s.scheduler, s.dask_workers or (jobs if jobs > 1 else None),
                                          s.dask_transfer),
 }

@@ -74,6 +74,7 @@ class CampaignSettings:
     scheduler: str | None = borrow(ExecutorSettings, "scheduler", scopes=H)
     dask_workers: int | None = borrow(ExecutorSettings, "dask_workers", scopes=H)
     dask_transfer: str = borrow(ExecutorSettings, "dask_transfer", scopes=H)
+    warm_emulators: bool = borrow(ExecutorSettings, "warm_emulators", scopes=H)
     history: str | None = borrow(TrendsSettings, "history", scopes=H)
     firmware_version: str | None = borrow(DutChoice, "firmware_version", scopes=H)
     dut_cmd: tuple | None = borrow(DutChoice, "dut_cmd", scopes=H)

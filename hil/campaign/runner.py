@@ -64,6 +64,7 @@ class FileCampaignSettings:
     scheduler: str | None = borrow(ExecutorSettings, "scheduler", scopes=H)
     dask_workers: int | None = borrow(ExecutorSettings, "dask_workers", scopes=H)
     dask_transfer: str = borrow(ExecutorSettings, "dask_transfer", scopes=H)
+    warm_emulators: bool = borrow(ExecutorSettings, "warm_emulators", scopes=H)
     history: str | None = borrow(TrendsSettings, "history", scopes=H)
     #: arguments after ``--``: appended to every external firmware's command
     dut_args: tuple = setting((), "arguments appended to every external firmware's command (after --)",
