@@ -144,6 +144,13 @@ def _children(pid: int) -> set[int]:
     return kids
 
 
+def _comm(pid: int) -> str:
+    try:
+        return (Path("/proc") / str(pid) / "comm").read_text().strip()
+    except OSError:
+        return ""
+
+
 def _alive(pid: int) -> bool:
     try:
         stat = (Path("/proc") / str(pid) / "stat").read_text()
@@ -170,8 +177,9 @@ def test_a_worker_whose_campaign_died_while_it_started_ends_at_once():
 
 
 def test_a_killed_campaign_leaves_no_pool_worker_running(tmp_path):
-    """SIGKILL the campaign process while its two pool workers run cells: the workers (and through them their
-    runs' processes) end with it instead of going on with the queued cells."""
+    """SIGKILL the campaign process while its two pool workers run cells: the workers, their warm emulator
+    workers (two lockstep cells each) and through them their runs' processes end with it instead of going on
+    with the queued cells."""
     import signal
     import subprocess
     import sys
@@ -185,19 +193,25 @@ def test_a_killed_campaign_leaves_no_pool_worker_running(tmp_path):
     try:
         deadline = time.monotonic() + 120
         workers: set[int] = set()
-        while time.monotonic() < deadline and not (len(workers) >= 2 and list(out.glob("runs/*/spec.json"))):
+        warm: set[int] = set()
+        while time.monotonic() < deadline and not (len(workers) >= 2 and len(warm) >= 2
+                                                   and list(out.glob("runs/*/spec.json"))):
             workers = {k for k in _children(leader.pid) if "spawn_main" in
                        (Path("/proc") / str(k) / "cmdline").read_bytes().decode(errors="replace")} \
                 if _alive(leader.pid) else set()
+            warm = {k for w in workers for k in _children(w) if _comm(k) == "emulator-worker"}
             time.sleep(0.2)
         assert len(workers) >= 2, "the campaign never started its two pool workers"
+        assert len(warm) >= 2, "the pool workers never started their warm emulator workers"
         leader.send_signal(signal.SIGKILL)
         leader.wait(10)
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        while time.monotonic() < deadline and any(_alive(w) for w in workers | warm):
             time.sleep(0.2)
         left = [w for w in workers if _alive(w)]
         assert not left, f"pool workers {left} still run after the campaign process was killed"
+        left = [w for w in warm if _alive(w)]
+        assert not left, f"warm emulator workers {left} still run after the campaign process was killed"
     finally:
         if leader.poll() is None:
             leader.kill()

@@ -16,7 +16,11 @@ executor ran them.
            host-local bus.
 =========  ====================================================================
 
-A new executor (a warm-worker pool, a batch system) is a subclass with
+``local`` gives the processes that run two or more lockstep cells a warm emulator
+worker (:mod:`hil.warm`, ``warm_emulators``): each cell's emulator is forked from it
+instead of started as a fresh Python.
+
+A new executor (a batch system) is a subclass with
 :meth:`Executor.run` and an entry in :data:`EXECUTORS`.
 
 Run directories from remote workers.  Before the first cell the client writes a
