@@ -131,7 +131,7 @@ class EmulatorWorker:
 
     def _fork(self, fds: list[int], env: dict[str, str]) -> int | None:
         try:
-            socket.send_fds(self.control, [json.dumps({"env": env, "harness_pid": os.getpid()}).encode()], fds)
+            socket.send_fds(self.control, [json.dumps({"env": env, "cwd": os.getcwd(), "harness_pid": os.getpid()}).encode()], fds)
         except OSError:
             return None
         reply = self._receive(FORK_TIMEOUT_S)

@@ -3,9 +3,9 @@
 ``python -m plant_emulator.worker --control-fd N`` is started by the harness (:mod:`hil.warm`)
 with one end of a Unix socket pair as fd ``N``, the only way in.  It imports the emulator,
 builds and steps a plant once (numba's compiled model loaded), says ``{"ready": true}``, and
-then serves one request at a time: a run's environment, its token, the harness's pid and three
-file descriptors (the run's stdin, stdout and stderr, made by the harness exactly as for a
-fresh ``python -m plant_emulator``).  For each it forks twice: the middle process exits at
+then serves one request at a time: a run's environment (its token in it), working directory,
+the harness's pid and three file descriptors (the run's stdin, stdout and stderr, made by the
+harness exactly as for a fresh ``python -m plant_emulator``).  For each it forks twice: the middle process exits at
 once, so the run's emulator is re-parented to the harness (a child subreaper) and the harness
 waits for it, signals it and stops its process group as it would its own child.  The reply is
 the emulator's pid.
@@ -134,6 +134,7 @@ def _become_the_run(request: dict, fds: list[int], mask, name: bytes) -> None:
             os.close(fd)
         os.environ.clear()
         os.environ.update(request["env"])
+        os.chdir(request["cwd"])  # relative paths in the spec mean what they mean to the harness now
         stop_request = StopRequest()
         arm(stop_request)
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # what came since the fork is delivered to this run
@@ -186,8 +187,8 @@ def serve(control: socket.socket, name: bytes = b"python") -> None:
         try:
             try:
                 request = json.loads(msg)
-                if len(fds) != 3 or not isinstance(request.get("env"), dict):
-                    raise ValueError(f"a request needs 3 fds and an env, got {len(fds)} fds")
+                if len(fds) != 3 or not isinstance(request.get("env"), dict) or not isinstance(request.get("cwd"), str):
+                    raise ValueError(f"a request needs 3 fds, an env and a cwd, got {len(fds)} fds")
                 reply = {"pid": fork_run(request, fds, control, name)}
             except (ValueError, KeyError, TypeError, OSError) as err:
                 reply = {"error": f"{type(err).__name__}: {err}"}
