@@ -27,8 +27,9 @@ against ``--jobs`` 1 and 2 (no report: the runs are what scales), with the
 wall seconds per cell, so one can read what one machine carries.
 
 ``--compare-warm`` (with ``--scaling``) measures every row twice, back to back: emulators
-started fresh per cell and forked by warm workers (``warm_emulators``), and prints the
-cells per second of each and their ratio.
+started fresh per cell and forked by warm workers (``warm_emulators``; cold first in every
+other row, warm first in the rest; ``--warm-first`` swaps them), and prints the cells per second of each and their
+ratio.
 
 ``--quick`` bounds the time: 2 s simulated per run, table1-1 only (6 cells),
 and with ``--scaling`` the sizes 1 and 6 only.  The load average is printed
@@ -84,14 +85,18 @@ def scaling(base: Path, args: argparse.Namespace) -> None:
     rows, pairs = [], []
     for n, conds, ctrls in sizes:
         for jobs in jobs_list:
-            for warm in ((False, True) if args.compare_warm else (None,)):
+            # cold first in even rows, warm first in odd ones: what the order gives (a warmer file cache) cancels
+            cold_first = (len(pairs) % 2 == 0) != args.warm_first
+            order = ((False, True) if cold_first else (True, False)) if args.compare_warm else (None,)
+            got = {}
+            for warm in order:
                 tag = {None: "", False: "-cold", True: "-warm"}[warm]
-                m = measure(base / f"n{n}-j{jobs}{tag}", jobs, args, conds, ctrls, report=False, warm=warm)
+                m = got[warm] = measure(base / f"n{n}-j{jobs}{tag}", jobs, args, conds, ctrls, report=False, warm=warm)
                 rows.append((n, jobs, m))
                 print(f"scaling cells {m['n']} jobs {jobs}{tag}: runs {m['runs_wall']:.1f} s wall, {m['sim']:.1f} s "
                       f"simulated (load {m['load']})", flush=True)
             if args.compare_warm:
-                pairs.append((n, jobs, rows[-2][2], rows[-1][2]))
+                pairs.append((n, jobs, got[False], got[True]))
     if pairs:
         print(f"\nwarm emulator workers against fresh emulators ({args.mode}, cells per second of the runs)")
         print(f"{'cells':>6}{'jobs':>6}{'cold_cells_per_s':>18}{'warm_cells_per_s':>18}{'warm/cold':>11}"
@@ -121,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scaling", action="store_true", help="the 1/6/36 cells x jobs 1/2 table")
     p.add_argument("--warm", choices=("on", "off"), default="on", help="warm emulator workers (default on)")
     p.add_argument("--compare-warm", action="store_true", help="--scaling: every row cold and warm, back to back")
+    p.add_argument("--warm-first", action="store_true", help="--compare-warm: warm first in the even rows")
     p.add_argument("--quick", action="store_true", help="2 s runs, table1-1 only (6 cells); scaling 1 and 6")
     p.add_argument("--out", default=None, help="keep the runs here (default: a temporary directory)")
     p.add_argument("--quiet", action="store_true")
