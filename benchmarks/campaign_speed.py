@@ -59,19 +59,30 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of every descendant that ended and was waited for (the runs' emulators,
+    DUTs and recording writers, the pool and warm workers): what a loaded host stretches least."""
+    import resource
+
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                  resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
 def measure(out: Path, jobs: int, args: argparse.Namespace, conditions, controllers, report: bool,
             warm: bool | None = None) -> dict:
     """One campaign run; wall times split into the runs and the rest (table, report)."""
     load = _load()
+    cpu0 = _cpu_s()
     t0 = time.monotonic()
     warm = args.warm != "off" if warm is None else warm
     cs = CampaignSettings(out=str(out), conditions=tuple(conditions), controllers=tuple(controllers),
                           mode=args.mode, duration_s=args.duration, jobs=jobs, report=report, warm_emulators=warm)
     res = run_paper_campaign(cs, progress=not args.quiet, stream=sys.stderr)
     wall = time.monotonic() - t0
+    cpu = _cpu_s() - cpu0
     size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
     recordings = sum(f.stat().st_size for f in out.rglob("*.mcap"))
-    return {"wall": wall, "output_MB": size / 1e6, "recordings_MB": recordings / 1e6, "runs_wall": res.wall_s, "report_wall": wall - res.wall_s, "sim": res.simulated_s,
+    return {"wall": wall, "cpu": cpu, "output_MB": size / 1e6, "recordings_MB": recordings / 1e6, "runs_wall": res.wall_s, "report_wall": wall - res.wall_s, "sim": res.simulated_s,
             "n": len(res.cells), "failed": sum(1 for c in res.cells if not c.ok), "load": load,
             "report_error": res.report_error}
 
@@ -100,11 +111,11 @@ def scaling(base: Path, args: argparse.Namespace) -> None:
     if pairs:
         print(f"\nwarm emulator workers against fresh emulators ({args.mode}, cells per second of the runs)")
         print(f"{'cells':>6}{'jobs':>6}{'cold_cells_per_s':>18}{'warm_cells_per_s':>18}{'warm/cold':>11}"
-              f"{'failed':>8}  load average (cold; warm)")
+              f"{'cold_cpu_s/cell':>17}{'warm_cpu_s/cell':>17}{'failed':>8}  load average (cold; warm)")
         for n, jobs, cold, hot in pairs:
             c, w = cold["n"] / cold["runs_wall"], hot["n"] / hot["runs_wall"]
-            print(f"{cold['n']:>6}{jobs:>6}{c:>18.3f}{w:>18.3f}{w / c:>11.2f}{cold['failed'] + hot['failed']:>8}  "
-                  f"{cold['load']}; {hot['load']}")
+            print(f"{cold['n']:>6}{jobs:>6}{c:>18.3f}{w:>18.3f}{w / c:>11.2f}{cold['cpu'] / cold['n']:>17.2f}"
+                  f"{hot['cpu'] / hot['n']:>17.2f}{cold['failed'] + hot['failed']:>8}  {cold['load']}; {hot['load']}")
     print(f"\nscaling ({args.mode}, {args.duration or 'condition'} s per run, no report, {os.cpu_count()} CPUs)")
     print(f"{'cells':>6}{'jobs':>6}{'runs_wall_s':>13}{'s/cell':>9}{'simulated_s':>13}{'x real time':>13}"
           f"{'failed':>8}  load average")
