@@ -98,9 +98,12 @@ def run_figure(series: RunSeries, result: Any, out_png: Path, title: str) -> Pat
             ax_e.axhline(lim[1], color="#c62828", ls=style, lw=1.0, label=f"{text} +-{lim[1]:g} N")
             ax_e.axhline(-lim[1], color="#c62828", ls=style, lw=1.0)
     fe = getattr(result, "force_error", None)
-    if fe is not None and getattr(fe, "max_N", None) is not None:
-        ax_e.set_title(f"force error over the metrics window (t >= {series.window_from_s:g} s): max {fe.max_N:.1f} N, "
-                       f"mean {fe.mean_N:.1f} N, rms {fe.rms_N:.1f} N", fontsize=9, loc="left")
+    figures = [f"{label} {value:.1f} N" for label, value in
+               (("max", getattr(fe, "max_N", None)), ("mean", getattr(fe, "mean_N", None)),
+                ("rms", getattr(fe, "rms_N", None))) if value is not None]
+    if figures:  # a result may lack some (an errored run, a result written by hand)
+        ax_e.set_title(f"force error over the metrics window (t >= {series.window_from_s:g} s): " + ", ".join(figures),
+                       fontsize=9, loc="left")
     ax_e.set_ylabel("F_ref - F (N)")
 
     tp = series.t_truth_s[thin(len(series.t_truth_s))]

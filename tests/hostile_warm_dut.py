@@ -17,10 +17,11 @@ def workers_of(harness: int) -> list[int]:
             continue
         try:
             name = (d / "comm").read_bytes().strip()
-            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            state, ppid = (d / "stat").read_text().rsplit(")", 1)[1].split()[:2]
+            ppid = int(ppid)
         except (OSError, ValueError, IndexError):
             continue
-        if ppid == harness and name == b"emulator-worker":
+        if ppid == harness and name == b"emulator-worker" and state != "Z":  # a zombie is no worker any more
             found.append(int(d.name))
     return found
 

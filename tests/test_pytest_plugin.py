@@ -74,7 +74,7 @@ def test_failing_test_gets_rrd_section_and_junit_property(pytester):
 
 
 INNER_WITH_RESULTS = '''
-from hil_shared.documents import ForceError, Measurement, RunResult
+from hil_shared.documents import ForceWindow, Measurement, RunResult
 from plant_emulator.recording import RunRecorder
 from hil_shared.rundir import RunDir
 
@@ -92,8 +92,7 @@ def _run(run_dir, error_N):
               measurements=[Measurement("max_force_error_N", float(error_N), "N", "<= 50",
                                         "fail" if error_N > 50 else "pass"),
                             Measurement("safe_stop", 0, "", "== 0", "pass")],
-              force_error=ForceError(max_N=float(error_N), mean_N=float(error_N), rms_N=float(error_N),
-                                     samples=300)).write(RunDir(run_dir).result)
+              force_window=ForceWindow(samples=300)).write(RunDir(run_dir).result)
     return run_dir
 
 

@@ -90,7 +90,8 @@ def test_a_worker_frozen_by_a_hostile_dut_is_replaced_and_the_next_verdict_is_it
     frozen = warm_worker.process.pid
     hostile = _run(tmp_path / "hostile", dut=[sys.executable, str(HOSTILE), str(os.getpid())])
     assert hostile.outcome == "error" and _started(hostile) == "warm worker"
-    assert f"stopped [{frozen}]\n" in (RunDir(hostile.run_dir).dut_stderr.read_text())
+    stopped = RunDir(hostile.run_dir).dut_stderr.read_text()
+    assert stopped.startswith("hostile_warm_dut: stopped [") and frozen in json.loads(stopped.split("stopped ", 1)[1]), stopped
     after = _run(tmp_path / "after")
     assert _started(after) == "warm worker" and warm_worker.process.pid != frozen
     assert not Path(f"/proc/{frozen}").exists() or "Z" in Path(f"/proc/{frozen}/stat").read_text().split()[2]
