@@ -108,7 +108,7 @@ class PlantLink:
             self._step_batch = FrameBatch(protocol, STEP_MESSAGES, STEP_SIGNALS, saturate=True)
         except ProtocolError:
             self._step_batch = None
-        self._step_frames = tuple((name, self._msgs[name], self.tx[name]) for name in STEP_MESSAGES)
+        self._step_frames = tuple((name, self._msgs[name]) for name in STEP_MESSAGES)
         self._lim = {}
         for name, sig in (("PlantAnalog", "P1Voltage"), ("PlantMotion", "LoadPosVoltage"),
                           ("PlantMotion", "MotorSpeed"), ("ForceSetpoint", "ForceRef")):
@@ -139,35 +139,28 @@ class PlantLink:
         if bf is not None and bf.affects(name):
             self._send_faulty(name, signals, counter, payload)
             return
-        msg.data = bytearray(payload)
+        self._transmit(name, msg, payload, signals, "ok")
+
+    def _transmit(self, name: str, msg: can.Message, data: bytes, signals: dict | None, status: str) -> None:
+        """Put ``data`` on the bus in ``msg``, count it, and record it with ``status`` (``send_error`` if refused)."""
+        msg.data = bytearray(data)
         ok = self.ep.send(msg)
-        st = self.tx[name]
         if ok:
-            st.sent += 1
+            self.tx[name].sent += 1
         else:
             self.tx_errors += 1
         rec = self.recorder
         if rec is not None:
             rec.frame(self.clock() - self.t0_ns, "tx", msg.arbitration_id, False, msg.dlc, msg.data, name,
-                      signals, "ok" if ok else "send_error")
+                      signals, status if ok else "send_error")
 
     def _send_faulty(self, name: str, signals: dict, counter: int, payload: bytes) -> None:
         """Send what the bus-fault filter makes of one frame (none, a late one, two, a corrupted one)."""
         msg = self._msgs[name]
         frames = self.bus_faults.outgoing(name, payload, counter,
                                           lambda c: self.proto.encode(name, signals, c))
-        st = self.tx[name]
-        rec = self.recorder
         for data, status in frames:
-            msg.data = bytearray(data)
-            ok = self.ep.send(msg)
-            if ok:
-                st.sent += 1
-            else:
-                self.tx_errors += 1
-            if rec is not None:
-                rec.frame(self.clock() - self.t0_ns, "tx", msg.arbitration_id, False, msg.dlc, msg.data, name,
-                          signals, status if ok else "send_error")
+            self._transmit(name, msg, data, signals, status)
         if name == "ForceSetpoint" and not any(s in ("ok", "fault_frozen_counter") for _, s in frames):
             self.suppressed_step = self.expected_step
 
@@ -215,18 +208,9 @@ class PlantLink:
         self.expected_step = step
         rec = self.recorder
         signals = batch.signals(values) if rec is not None and getattr(rec, "records_signals", True) else None
-        send, clock, t0 = self.ep.send, self.clock, self.t0_ns
-        for i, (name, msg, st) in enumerate(self._step_frames):
-            msg.data = bytearray(payloads[i])
-            ok = send(msg)
-            if ok:
-                st.sent += 1
-            else:
-                self.tx_errors += 1
-            if rec is not None:
-                rec.frame(clock() - t0, "tx", msg.arbitration_id, False, msg.dlc, msg.data, name,
-                          signals[i] if signals is not None else None, "ok" if ok else "send_error")
-        return clock()
+        for i, (name, msg) in enumerate(self._step_frames):
+            self._transmit(name, msg, payloads[i], signals[i] if signals is not None else None, "ok")
+        return self.clock()
 
     def send_status(self, state: str, step: int, reason: str = "none") -> None:
         """Send one PlantStatus frame (its own rolling counter)."""
